@@ -15,7 +15,7 @@
 
 from ibrl.envs.pomdp.env import PROBLEMS, InvalidActionError, POMDPEnv, ProblemSpec, load_problem
 from ibrl.envs.pomdp.model import POMDPModel, POMDPModelError
-from ibrl.envs.pomdp.parser import POMDPParseError, load_pomdp, parse_pomdp
+from ibrl.envs.pomdp.parser import POMDPParseError, POMDPRenormalisedWarning, load_pomdp, parse_pomdp
 from ibrl.envs.pomdp.writer import write_pomdp
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "ProblemSpec",
     "load_problem",
     "POMDPParseError",
+    "POMDPRenormalisedWarning",
     "POMDPModelError",
     "InvalidActionError",
 ]

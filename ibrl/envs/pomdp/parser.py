@@ -26,20 +26,38 @@ Liberal readings, where files in circulation go beyond the grammar:
   states.  Numbers need not have digits on both sides of the point.
 - ``values:`` may be omitted (reward).
 
+Probability rows (``T``, ``O``, ``start``) must sum to 1 within ``atol``
+(default ``1e-5``, the ``EPSILON`` of Cassandra's reference parser); rows
+that are off by rounding are renormalised and reported in one
+:class:`POMDPRenormalisedWarning` (see :func:`parse_pomdp`).  The model is
+built sparse: memory follows the entries the file writes.
+
 Every error is a :class:`POMDPParseError` naming the source, the line and
 what was expected; nothing half-built is returned.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ibrl.core.errors import IbrlError
-from ibrl.envs.pomdp.model import _RESERVED, NAME_RE, POMDPModel, POMDPModelError
+from ibrl.envs.pomdp.model import _RESERVED, DEFAULT_ATOL, NAME_RE, POMDPModel, POMDPModelError
+from ibrl.envs.pomdp.rewards import RewardRules
+from ibrl.envs.pomdp.rowstore import (
+    RENORMALISE_MAX,
+    ROW_BAD,
+    ROW_KEPT,
+    ROW_LOOSE,
+    ROW_RENORMALISED,
+    RowStore,
+    classify_sums,
+)
+from ibrl.envs.pomdp.sparse import SparseRows
 
-__all__ = ["POMDPParseError", "parse_pomdp", "load_pomdp"]
+__all__ = ["POMDPParseError", "POMDPRenormalisedWarning", "parse_pomdp", "load_pomdp"]
 
 
 class POMDPParseError(IbrlError, ValueError):
@@ -52,6 +70,15 @@ class POMDPParseError(IbrlError, ValueError):
         self.source, self.line, self.detail = source, line, message
         where = f"{source}:{line}" if line is not None else source
         super().__init__(f"{where}: {message}")
+
+
+class POMDPRenormalisedWarning(UserWarning):
+    """Some probability rows of a ``.POMDP`` text did not sum to 1 exactly but were accepted.
+
+    Issued once per file; the message says how many rows were renormalised
+    (or kept as written under a loosened ``atol``) and names the worst one:
+    file, line, action and state, and its sum.
+    """
 
 
 _HEADERS = ("discount", "values", "states", "actions", "observations")
@@ -120,6 +147,9 @@ class _Parser:
         self.start: np.ndarray | None = None
         self.start_line = 0
         self.spec_line = 0
+        self.loose: list[tuple] = []  # (|sum - 1|, kind, line, where, sum) of rows not summing to 1 exactly
+        self.n_renormalised = 0
+        self.n_loose = 0
 
     # ----------------------------------------------------------- token helpers
     def error(self, message: str, pos: int | None = None) -> POMDPParseError:
@@ -343,11 +373,20 @@ class _Parser:
                 else:
                     self.pos = first
                     start[:] = self.values(S, "start:", " (one per state)", prob=True)
-                    if abs(start.sum() - 1.0) > self.atol:
+                    total = float(start.sum())
+                    kind = classify_sums(np.array([total]), np.array([np.count_nonzero(start)]), self.atol)[0]
+                    if kind == ROW_BAD:
                         raise self.error(
-                            f"start probabilities sum to {float(start.sum())!r}, expected 1 (tolerance {self.atol:g})",
+                            f"start probabilities sum to {total!r}, expected 1 (tolerance {self.atol:g})",
                             pos=first,
                         )
+                    if kind != ROW_KEPT:
+                        self.loose.append((abs(total - 1.0), kind, self.start_line, "'start:'", total))
+                        if kind == ROW_RENORMALISED:
+                            self.n_renormalised += 1
+                            start /= total
+                        else:
+                            self.n_loose += 1
             else:
                 chosen = sorted(set(self.state_refs("start:")))
                 start[chosen] = 1.0 / len(chosen)
@@ -366,12 +405,26 @@ class _Parser:
         self.Z = Z = self.count["observation"]
         if self.start is None:
             self.start = np.full(S, 1.0 / S)
-        self.T = np.zeros((A, S, S))
-        self.O = np.zeros((A, S, Z))
-        self.Rc = np.zeros((1, 1, 1, 1))
+        self.T = RowStore(A * S, S)
+        self.O = RowStore(A * S, Z)
+        self.R_patterns: list[tuple[int, int, int, int]] = []
+        self.R_blocks: list[np.ndarray] = []
         self.full = (A, S, S, Z)
-        self.T_line = np.zeros((A, S), dtype=np.int64)
-        self.O_line = np.zeros((A, S), dtype=np.int64)
+
+    def row_ids(self, a, s):
+        """Flat row id ``a * S + s`` (an int), or an int array when either is ``*``."""
+        S = self.S
+        if not isinstance(a, slice) and not isinstance(s, slice):
+            return a * S + s
+        acts = np.arange(self.A) if isinstance(a, slice) else np.array([a])
+        states = np.arange(S) if isinstance(s, slice) else np.array([s])
+        return (acts[:, None] * S + states[None, :]).ravel()
+
+    def action_rows(self, a) -> list:
+        """For each state ``s``: the row ids ``(a, s)`` (all actions when ``a`` is ``*``)."""
+        if isinstance(a, slice):
+            return [np.arange(self.A) * self.S + s for s in range(self.S)]
+        return [a * self.S + s for s in range(self.S)]
 
     def special(self, words: tuple[str, ...]) -> str | None:
         tok = self.peek()
@@ -391,33 +444,37 @@ class _Parser:
             self.pos += 1
             s, ts = self.ref("state", prefix + " :")
             prefix += f" : {ts}"
+            ids = self.row_ids(a, s)
             if self.peek() == ":":
                 self.pos += 1
                 s2, ts2 = self.ref("state", prefix + " :")
                 prefix += f" : {ts2}"
-                self.T[a, s, s2] = self.values(1, prefix, "", prob=True)[0]
+                p = self.values(1, prefix, "", prob=True)[0]
+                if isinstance(s2, slice):
+                    self.T.set_dense_rows(ids, np.full(S, p), line)
+                else:
+                    self.T.set_entry(ids, s2, p, line)
             else:
                 word = self.special(("uniform", "reset"))
                 if word == "uniform":
-                    row = np.full(S, 1.0 / S)
+                    self.T.set_rows(ids, np.arange(S), np.full(S, 1.0 / S), line)
                 elif word == "reset":
-                    row = self.start
+                    self.T.set_dense_rows(ids, self.start, line)
                 else:
-                    row = self.values(S, prefix, " (one per end state)", prob=True)
-                self.T[a, s, :] = row
-            self.T_line[a, s] = line
+                    self.T.set_dense_rows(ids, np.asarray(self.values(S, prefix, " (one per end state)", prob=True)), line)
         else:
             word = self.special(("identity", "uniform", "reset"))
+            rows = self.action_rows(a)
             if word == "identity":
-                mat = np.eye(S)
+                for s, ids in enumerate(rows):
+                    self.T.set_rows(ids, np.array([s]), np.ones(1), line)
             elif word == "uniform":
-                mat = np.full((S, S), 1.0 / S)
+                self.T.set_rows(self.row_ids(a, _ALL), np.arange(S), np.full(S, 1.0 / S), line)
             elif word == "reset":
-                mat = np.broadcast_to(self.start, (S, S))
+                self.T.set_dense_rows(self.row_ids(a, _ALL), self.start, line)
             else:
                 mat = np.reshape(self.values(S * S, prefix, f" (a {S} x {S} matrix)", prob=True), (S, S))
-            self.T[a] = mat
-            self.T_line[a] = line
+                self.T.set_matrix(rows, mat, line)
 
     def parse_O(self) -> None:
         line = self.spec_line = self.lines[self.pos]
@@ -430,34 +487,38 @@ class _Parser:
             self.pos += 1
             s2, ts2 = self.ref("state", prefix + " :")
             prefix += f" : {ts2}"
+            ids = self.row_ids(a, s2)
             if self.peek() == ":":
                 self.pos += 1
                 o, to = self.ref("observation", prefix + " :")
                 prefix += f" : {to}"
-                self.O[a, s2, o] = self.values(1, prefix, "", prob=True)[0]
+                p = self.values(1, prefix, "", prob=True)[0]
+                if isinstance(o, slice):
+                    self.O.set_dense_rows(ids, np.full(Z, p), line)
+                else:
+                    self.O.set_entry(ids, o, p, line)
             else:
                 if self.special(("uniform",)):
-                    row = np.full(Z, 1.0 / Z)
+                    self.O.set_rows(ids, np.arange(Z), np.full(Z, 1.0 / Z), line)
                 else:
                     self.no_reset(prefix)
-                    row = self.values(Z, prefix, " (one per observation)", prob=True)
-                self.O[a, s2, :] = row
-            self.O_line[a, s2] = line
+                    row = np.asarray(self.values(Z, prefix, " (one per observation)", prob=True))
+                    self.O.set_dense_rows(ids, row, line)
         else:
             word = self.special(("uniform", "identity"))
             if word == "uniform":
-                mat = np.full((S, Z), 1.0 / Z)
+                self.O.set_rows(self.row_ids(a, _ALL), np.arange(Z), np.full(Z, 1.0 / Z), line)
             elif word == "identity":
                 if S != Z:
                     raise self.error(
                         f"'identity' after '{prefix}' needs as many observations as states ({Z} != {S})", self.pos - 1
                     )
-                mat = np.eye(S)
+                for s, ids in enumerate(self.action_rows(a)):
+                    self.O.set_rows(ids, np.array([s]), np.ones(1), line)
             else:
                 self.no_reset(prefix)
                 mat = np.reshape(self.values(S * Z, prefix, f" (a {S} x {Z} matrix)", prob=True), (S, Z))
-            self.O[a] = mat
-            self.O_line[a] = line
+                self.O.set_matrix(self.action_rows(a), mat, line)
 
     def no_reset(self, prefix: str) -> None:
         if self.peek() in ("reset", "identity"):
@@ -494,54 +555,97 @@ class _Parser:
             self.assign_R((a, s), mat)
 
     def assign_R(self, lead: tuple, vals: np.ndarray) -> None:
-        """R[lead..., value axes...] = vals, keeping R compact (axes it ignores have length 1)."""
+        """Record the rule ``R[lead..., value axes...] = vals`` (see :mod:`ibrl.envs.pomdp.rewards`)."""
         n_val = vals.ndim
         for k in range(n_val):  # collapse value axes along which vals is constant
             first = np.take(vals, [0], axis=k)
             if vals.shape[k] > 1 and np.array_equal(vals, np.broadcast_to(first, vals.shape)):
                 vals = first
-        needs = [not isinstance(x, slice) for x in lead] + [vals.shape[k] > 1 for k in range(n_val)]
-        Rc = self.Rc
-        for axis, need in enumerate(needs):
-            if need and Rc.shape[axis] == 1 and self.full[axis] > 1:
-                Rc = np.repeat(Rc, self.full[axis], axis=axis)
-        self.Rc = Rc
-        Rc[tuple(lead) + (_ALL,) * n_val] = vals
+        pattern = tuple(-1 if isinstance(x, slice) else int(x) for x in lead) + (-1,) * n_val
+        self.R_patterns.append(pattern)  # type: ignore[arg-type]
+        self.R_blocks.append(np.asarray(vals, dtype=np.float64).reshape((1,) * (2 - n_val) + vals.shape))
 
     # ------------------------------------------------------------------ finish
-    def check_rows(self, arr: np.ndarray, lines: np.ndarray, letter: str, kind: str) -> None:
-        sums = arr.sum(axis=2)
-        bad = np.abs(sums - 1.0) > self.atol
-        if not bad.any():
-            return
-        a, s = (int(x) for x in np.argwhere(bad)[0])
-        an = self.names["action"][a] if self.names["action"] else str(a)
-        sn = self.names["state"][s] if self.names["state"] else str(s)
-        line = int(lines[a, s])
+    def check_rows(self, store: RowStore, letter: str, kind: str) -> SparseRows:
+        """The rows as :class:`SparseRows`, renormalised where the row-sum rule says; refuses a bad row."""
+        indptr, indices, data = store.to_csr()
+        nnz = np.diff(indptr)
+        row_of = np.repeat(np.arange(nnz.size), nnz)
+        sums = np.bincount(row_of, weights=data, minlength=nnz.size)
+        kinds = classify_sums(sums, nnz, self.atol)
+        A, S = self.A, self.S
         which = "state" if letter == "T" else "end state"
-        if line == 0:
+
+        def label(r: int) -> tuple[str, str]:
+            a, s = divmod(r, S)
+            return (self.names["action"][a] if self.names["action"] else str(a),
+                    self.names["state"][s] if self.names["state"] else str(s))
+
+        bad = np.flatnonzero(kinds == ROW_BAD)
+        if bad.size:
+            r = int(bad[0])
+            an, sn = label(r)
+            line = int(store.line[r])
+            if line == 0:
+                raise POMDPParseError(
+                    self.source,
+                    self.n_lines,
+                    f"end of file: no {kind} probabilities were given for action '{an}', {which} '{sn}' "
+                    f"('{letter}: {an} : {sn}' sums to {sums[r]:.6g}, expected 1)",
+                )
             raise POMDPParseError(
                 self.source,
-                self.n_lines,
-                f"end of file: no {kind} probabilities were given for action '{an}', {which} '{sn}' "
-                f"('{letter}: {an} : {sn}' sums to {sums[a, s]:.6g}, expected 1)",
+                line,
+                f"{kind} probabilities '{letter}: {an} : {sn}' (action '{an}', {which} '{sn}') "
+                f"sum to {float(sums[r])!r}, expected 1 (tolerance {self.atol:g}); "
+                "this is the last line that set them",
             )
-        raise POMDPParseError(
-            self.source,
-            line,
-            f"{kind} probabilities '{letter}: {an} : {sn}' (action '{an}', {which} '{sn}') "
-            f"sum to {float(sums[a, s])!r}, expected 1 (tolerance {self.atol:g}); "
-            "this is the last line that set them",
+        off = np.flatnonzero(kinds != ROW_KEPT)
+        if off.size:
+            dev = np.abs(sums[off] - 1.0)
+            w = int(off[np.argmax(dev)])
+            an, sn = label(w)
+            where = f"'{letter}: {an} : {sn}' (action '{an}', {which} '{sn}')"
+            self.loose.append((float(dev.max()), None, int(store.line[w]), where, float(sums[w])))
+            self.n_renormalised += int(np.count_nonzero(kinds == ROW_RENORMALISED))
+            self.n_loose += int(np.count_nonzero(kinds == ROW_LOOSE))
+            fix = kinds[row_of] == ROW_RENORMALISED
+            data = data.copy()
+            data[fix] /= sums[row_of[fix]]
+        return SparseRows((A, S, store.width), indptr, indices, data)
+
+    def warn_renormalised(self) -> None:
+        """One warning for the whole file: how many rows were renormalised or kept loose, and the worst."""
+        if not self.loose:
+            return
+        dev, _, line, where, total = max(self.loose, key=lambda x: x[0])
+        parts = []
+        if self.n_renormalised:
+            parts.append(
+                f"{self.n_renormalised} probability row{'s' if self.n_renormalised > 1 else ''} summed to 1 only "
+                f"within {min(self.atol, RENORMALISE_MAX):g} and {'were' if self.n_renormalised > 1 else 'was'} "
+                "renormalised (divided by the sum)"
+            )
+        if self.n_loose:
+            parts.append(
+                f"{self.n_loose} row{'s' if self.n_loose > 1 else ''} off by more than {RENORMALISE_MAX:g} "
+                f"{'were' if self.n_loose > 1 else 'was'} kept as written (within atol={self.atol:g})"
+            )
+        warnings.warn(
+            POMDPRenormalisedWarning(
+                f"{self.source}: {'; '.join(parts)}; the worst, {where} on line {line}, sums to {total:.12g}"
+            ),
+            stacklevel=5,
         )
 
     def finish(self) -> POMDPModel:
-        self.check_rows(self.T, self.T_line, "T", "transition")
-        self.check_rows(self.O, self.O_line, "O", "observation")
+        T = self.check_rows(self.T, "T", "transition")
+        O = self.check_rows(self.O, "O", "observation")  # noqa: E741
         try:
-            return POMDPModel(
-                T=self.T,
-                O=self.O,
-                R=self.Rc,
+            model = POMDPModel(
+                T=T,
+                O=O,
+                R=RewardRules(self.full, self.R_patterns, self.R_blocks),
                 start=self.start,
                 discount=self.header["discount"],
                 values=self.header.get("values", "reward"),
@@ -552,18 +656,27 @@ class _Parser:
             )
         except POMDPModelError as e:  # pragma: no cover - the checks above should catch everything first
             raise POMDPParseError(self.source, None, str(e)) from None
+        self.warn_renormalised()
+        return model
 
 
-def parse_pomdp(text: str, source: str = "<string>", *, atol: float = 1e-6) -> POMDPModel:
+def parse_pomdp(text: str, source: str = "<string>", *, atol: float = DEFAULT_ATOL) -> POMDPModel:
     """Parse the text of a ``.POMDP`` file.
 
     ``source`` names the text in error messages; ``atol`` is the tolerance on
-    every probability row's sum.  Raises :class:`POMDPParseError`.
+    every probability row's sum (``T``, ``O``, ``start``).  A row off by at
+    most ``min(atol, 1e-5)`` (Cassandra's reference parser accepts 1e-5) is
+    renormalised, i.e. divided by its sum; rows within float rounding of 1
+    are kept as written; rows off by more but within a larger ``atol`` are
+    kept as written too.  Any of these but the first emits one
+    :class:`POMDPRenormalisedWarning` naming the worst row.  A row beyond
+    ``atol`` raises :class:`POMDPParseError` naming its line, action and
+    state.
     """
     return _Parser(text, source, float(atol)).parse()
 
 
-def load_pomdp(path: str | Path, *, atol: float = 1e-6) -> POMDPModel:
+def load_pomdp(path: str | Path, *, atol: float = DEFAULT_ATOL) -> POMDPModel:
     """Read and parse a ``.POMDP`` file (UTF-8).  Raises :class:`POMDPParseError`."""
     path = Path(path)
     try:
