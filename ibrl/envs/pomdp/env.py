@@ -29,7 +29,9 @@ Episode semantics (what :class:`POMDPEnv` does):
 - ``info["state"]`` is the hidden state index, for analysis only.
 
 All randomness comes from ``self.np_random``; each draw is one
-``np_random.random()`` and a binary search of a precomputed cumulative row.
+``np_random.random()`` and a binary search of a precomputed cumulative row
+over that row's nonzeros (the same outcome the dense row would give for the
+same draw), so memory and time follow the model's nonzeros.
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ from gymnasium.error import ResetNeeded
 
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, IbrlError, UnknownNameError
-from ibrl.envs.pomdp.model import POMDPModel, POMDPModelError
+from ibrl.envs.pomdp.model import DEFAULT_ATOL, POMDPModel, POMDPModelError
 from ibrl.envs.pomdp.parser import load_pomdp, parse_pomdp
+from ibrl.envs.pomdp.sparse import SparseRows
 
 __all__ = ["POMDPEnv", "ProblemSpec", "PROBLEMS", "load_problem", "InvalidActionError"]
 
@@ -136,17 +139,47 @@ def load_problem(name: str) -> POMDPModel:
 # ---------------------------------------------------------------------------
 # The env
 # ---------------------------------------------------------------------------
-_LIST_LIMIT = 4_000_000  # cumulative tables up to this many floats are Python lists (fastest bisect)
+def _cdf(p: np.ndarray, idx: np.ndarray) -> tuple[list[float], list[int]]:
+    """Cumulative sums of a row's nonzeros ``p`` (last exactly 1) and their outcome indices.
+
+    Over the nonzeros in the dense row's order these sums equal the dense
+    row's cumulative sums at the same positions, bit for bit, so one draw
+    ``u`` picks the same outcome: ``idx[bisect_right(cdf, u)]``.
+    """
+    cdf = np.cumsum(p)
+    cdf /= cdf[-1]
+    cdf[-1] = 1.0
+    return cdf.tolist(), idx.tolist()
 
 
-def _cdf_rows(P: np.ndarray, as_lists: bool) -> list:
-    """Cumulative rows of a stochastic matrix, last entry exactly 1."""
-    cdf = np.cumsum(P, axis=-1)
-    cdf /= cdf[..., -1:]
-    cdf[..., -1] = 1.0
-    if as_lists:
-        return cdf.tolist()
-    return [list(row) for row in cdf] if cdf.ndim == 3 else list(cdf)
+def _cdf_rows(rows: SparseRows) -> list[list[tuple[list[float], list[int]]]]:
+    """``[a][s] -> (cdf, indices)`` for every row of a :class:`SparseRows` (memory: its nonzeros)."""
+    A, S, _ = rows.shape
+    ptr, idx, data = rows.indptr.tolist(), rows.indices, rows.data
+    return [[_cdf(data[ptr[r]:ptr[r + 1]], idx[ptr[r]:ptr[r + 1]]) for r in range(a * S, (a + 1) * S)]
+            for a in range(A)]
+
+
+def _dense_cdf(row: np.ndarray) -> tuple[list[float], list[int]]:
+    nz = np.flatnonzero(row)
+    return _cdf(row[nz], nz)
+
+
+def _mean_observation_cdfs(O: SparseRows) -> list[tuple[list[float], list[int]]]:
+    """Per end state, the cdf of the mean over actions of ``O[a, s, :]``.
+
+    Summed over actions in order and divided by ``A``, as ``O.mean(axis=0)``
+    does on the dense array (same bits), one state at a time (memory ``Obs``).
+    """
+    A, S, Z = O.shape
+    out = []
+    for s in range(S):
+        acc = np.zeros(Z)
+        for a in range(A):
+            idx, p = O.row(a, s)
+            acc[idx] += p
+        out.append(_dense_cdf(acc / A))
+    return out
 
 
 class POMDPEnv(gym.Env):
@@ -170,7 +203,7 @@ class POMDPEnv(gym.Env):
         terminal_states: Sequence[int | str] | None = None,
         terminal_actions: Sequence[int | str] | None = None,
         reset_observation: str | int | None = None,
-        atol: float = 1e-6,
+        atol: float = DEFAULT_ATOL,
     ) -> None:
         given = [x is not None for x in (path, model, problem)]
         if sum(given) != 1:
@@ -223,19 +256,21 @@ class POMDPEnv(gym.Env):
         # The observation symbol is the only feature; WNNM matches it exactly (as a global feature).
         self.observation_space = mark_global_features(spaces.Discrete(Z), (0,))
 
-        as_lists = A * S * max(S, Z) <= _LIST_LIMIT
-        self._T_cdf = _cdf_rows(model.T, as_lists)
-        self._O_cdf = _cdf_rows(model.O, as_lists)
-        self._start_cdf = _cdf_rows(model.start, True)
+        # Sampling tables from the sparse model: memory and time per draw follow the nonzeros.
+        self._T_cdf = _cdf_rows(model.T_rows)
+        self._O_cdf = _cdf_rows(model.O_rows)
+        self._start_cdf = _dense_cdf(model.start)
         if reset_observation == "mean":
-            O0 = model.O.mean(axis=0)
+            self._O0_cdf = _mean_observation_cdfs(model.O_rows)
         elif reset_observation == "uniform":
-            O0 = np.full((S, Z), 1.0 / Z)
+            self._O0_cdf = [_dense_cdf(np.full(Z, 1.0 / Z))] * S
         else:
-            O0 = model.O[reset_action]
-        self._O0_cdf = _cdf_rows(O0, as_lists)
+            self._O0_cdf = self._O_cdf[reset_action]
         sign = 1.0 if model.values == "reward" else -1.0
-        self._reward = np.broadcast_to(sign * model.R_compact, model.R.shape).item
+        try:
+            self._reward = np.broadcast_to(sign * model.R_compact, model.shape).item
+        except POMDPModelError:  # rewards too varied to hold densely: evaluate the file's R: rules
+            self._reward = model.R_rules.lookup(sign)
         self._is_terminal_state = [s in self.terminal_states for s in range(S)]
         self._is_terminal_action = [a in self.terminal_actions for a in range(A)]
         self._n_actions = A
@@ -254,8 +289,10 @@ class POMDPEnv(gym.Env):
             except POMDPModelError as e:
                 raise ConfigError(str(e)) from None
         else:
-            s = bisect_right(self._start_cdf, rand())
-        o = bisect_right(self._O0_cdf[s], rand())
+            cdf, idx = self._start_cdf
+            s = idx[bisect_right(cdf, rand())]
+        cdf, idx = self._O0_cdf[s]
+        o = idx[bisect_right(cdf, rand())]
         self._state, self._t = s, 0
         self._last = (-1, o, 0.0)
         return o, {"state": s}
@@ -276,8 +313,10 @@ class POMDPEnv(gym.Env):
                 f"(0..{self._n_actions - 1}: {', '.join(self.model.action_names)})"
             )
         rand = self._rand
-        s2 = bisect_right(self._T_cdf[a][s], rand())
-        o = bisect_right(self._O_cdf[a][s2], rand())
+        cdf, idx = self._T_cdf[a][s]
+        s2 = idx[bisect_right(cdf, rand())]
+        cdf, idx = self._O_cdf[a][s2]
+        o = idx[bisect_right(cdf, rand())]
         r = self._reward(a, s, s2, o)
         self._state = s2
         self._t += 1

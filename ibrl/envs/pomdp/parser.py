@@ -84,6 +84,7 @@ class POMDPRenormalisedWarning(UserWarning):
 _HEADERS = ("discount", "values", "states", "actions", "observations")
 _KEYWORDS = frozenset(_HEADERS) | {"start", "T", "O", "R"}
 _NUM_START = frozenset("0123456789.+-")
+_SPEC_LETTERS = frozenset(("T", "O", "R"))
 _KIND_PLURAL = {"state": "states", "action": "actions", "observation": "observations"}
 
 
@@ -102,11 +103,10 @@ def _num(tok: str) -> float | None:
 def _tokenize(text: str) -> tuple[list[str], list[int]]:
     toks: list[str] = []
     lines: list[int] = []
-    for lineno, line in enumerate(text.splitlines(), 1):
+    # ':' is a token of its own; spacing it out before the comments are cut changes nothing
+    for lineno, line in enumerate(text.replace(":", " : ").splitlines(), 1):
         if "#" in line:
             line = line[: line.index("#")]
-        if ":" in line:
-            line = line.replace(":", " : ")
         parts = line.split()
         if parts:
             toks += parts
@@ -261,6 +261,11 @@ class _Parser:
         spec = {"T": self.parse_T, "O": self.parse_O, "R": self.parse_R}
         while self.pos < len(toks):
             tok = toks[self.pos]
+            if tok != "R":
+                self.fast_entries(tok)
+                if self.pos >= len(toks):
+                    break
+                tok = toks[self.pos]
             f = spec.get(tok)
             if f is None:
                 if tok in _KEYWORDS:
@@ -410,6 +415,11 @@ class _Parser:
         self.R_patterns: list[tuple[int, int, int, int]] = []
         self.R_blocks: list[np.ndarray] = []
         self.full = (A, S, S, Z)
+        # token -> index for the fast path: declared names, else the canonical decimal indices
+        self.fast_ref = {
+            kind: dict(self.lookup[kind]) if self.names[kind] else {str(i): i for i in range(self.count[kind])}
+            for kind in ("action", "state", "observation")
+        }
 
     def row_ids(self, a, s):
         """Flat row id ``a * S + s`` (an int), or an int array when either is ``*``."""
@@ -425,6 +435,48 @@ class _Parser:
         if isinstance(a, slice):
             return [np.arange(self.A) * self.S + s for s in range(self.S)]
         return [a * self.S + s for s in range(self.S)]
+
+    def fast_entries(self, letter: str) -> None:
+        """Read a run of plain ``T: a : s : s' p`` (or ``O: a : s' : o p``) lines quickly.
+
+        Only the exact shape with names or canonical indices, one number in
+        [0, 1] and then the next specification (or the end) is taken here;
+        at anything else this stops, and the general path reads the line
+        (and reports any error in it).  Large sparse files are mostly such lines.
+        """
+        if letter == "T":
+            store, cols = self.T, self.fast_ref["state"]
+        elif letter == "O":
+            store, cols = self.O, self.fast_ref["observation"]
+        else:
+            return
+        toks, lines, n = self.toks, self.lines, len(self.toks)
+        acts, states = self.fast_ref["action"], self.fast_ref["state"]
+        rows, line_of, S = store.rows, store.line, self.S
+        pos = self.pos
+        while pos + 7 < n and toks[pos] == letter:
+            if toks[pos + 1] != ":" or toks[pos + 3] != ":" or toks[pos + 5] != ":":
+                break
+            if pos + 8 < n and toks[pos + 8] not in _SPEC_LETTERS:
+                break
+            a, s, j, v = acts.get(toks[pos + 2]), states.get(toks[pos + 4]), cols.get(toks[pos + 6]), toks[pos + 7]
+            if a is None or s is None or j is None or v[0] not in _NUM_START or "_" in v:
+                break
+            try:
+                p = float(v)
+            except ValueError:
+                break
+            if not 0.0 <= p <= 1.0:  # also rejects nan
+                break
+            r = a * S + s
+            row = rows[r]
+            if type(row) is not dict:
+                store.set_entry(r, j, p, lines[pos])
+            else:
+                row[j] = p
+                line_of[r] = lines[pos]
+            pos += 8
+        self.pos = pos
 
     def special(self, words: tuple[str, ...]) -> str | None:
         tok = self.peek()

@@ -34,19 +34,31 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _collapse(b: np.ndarray) -> np.ndarray:
+    """A 2-d block with each axis along which it is constant cut to length 1 (a canonical form)."""
+    if b.ndim == 2:
+        for k in (0, 1):
+            if b.shape[k] > 1:
+                first = np.take(b, [0], axis=k)
+                if np.array_equal(b, np.broadcast_to(first, b.shape)):
+                    b = first
+    return b
+
+
 class RewardRules:
     """An ordered list of ``R:`` rules over the shape ``(A, S, S, Obs)``.  Immutable.
 
     ``patterns``: int64 ``(n, 4)`` with ``-1`` for ``*``; ``blocks``: a
     sequence of ``n`` float arrays, each 2-d ``(n2, no)`` as described in the
-    module docstring.  Raises ``ValueError`` for a pattern or block that does
+    module docstring; a block constant along an axis is stored with that axis
+    cut to length 1.  Raises ``ValueError`` for a pattern or block that does
     not fit the shape, or a non-finite value.
     """
 
     def __init__(self, shape: tuple[int, int, int, int], patterns, blocks) -> None:
         shape = tuple(int(x) for x in shape)
         patterns = np.asarray(patterns, dtype=np.int64).reshape(-1, 4)
-        blocks = [np.asarray(b, dtype=np.float64) for b in blocks]
+        blocks = [_collapse(np.asarray(b, dtype=np.float64)) for b in blocks]
         if len(blocks) != len(patterns):
             raise ValueError(f"{len(patterns)} patterns but {len(blocks)} value blocks")
         if patterns.size and (np.any(patterns < -1) or np.any(patterns >= np.array(shape))):

@@ -50,7 +50,7 @@ class RowStore:
 
     def __init__(self, n_rows: int, width: int) -> None:
         self.rows: list = [None] * n_rows
-        self.line = np.zeros(n_rows, dtype=np.int64)  # the last line that set each row (0: never)
+        self.line = [0] * n_rows  # the last line that set each row (0: never); a list: set per entry
         self.width = width
 
     def set_rows(self, ids, idx: np.ndarray, val: np.ndarray, line: int) -> None:
@@ -58,11 +58,12 @@ class RowStore:
         pair = (idx, val)
         if isinstance(ids, int):
             self.rows[ids] = pair
+            self.line[ids] = line
         else:
-            rows = self.rows
+            rows, lines = self.rows, self.line
             for r in ids.tolist():
                 rows[r] = pair
-        self.line[ids] = line
+                lines[r] = line
 
     def set_dense_rows(self, ids, row: np.ndarray, line: int) -> None:
         """Like :meth:`set_rows` from a dense row."""
@@ -80,14 +81,14 @@ class RowStore:
 
     def set_entry(self, ids, j: int, p: float, line: int) -> None:
         """Entry ``j`` of rows ``ids`` becomes ``p``."""
-        rows = self.rows
+        rows, lines = self.rows, self.line
         for r in ([ids] if isinstance(ids, int) else ids.tolist()):
             row = rows[r]
             if not isinstance(row, dict):
                 row = {} if row is None else dict(zip(row[0].tolist(), row[1].tolist()))
                 rows[r] = row
             row[j] = p
-        self.line[ids] = line
+            lines[r] = line
 
     def to_csr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(indptr, indices, data)``: the rows' nonzeros in increasing index order."""

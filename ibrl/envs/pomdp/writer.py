@@ -6,15 +6,26 @@ form, always with a decimal point).  Layout: the preamble, ``start:`` as a full
 distribution, one ``T: a`` and one ``O: a`` matrix per action, then rewards at
 the coarsest granularity the model's rewards allow (``*`` for every axis they
 do not depend on, zero entries left out).
+
+Large sparse models are written in the format's sparse forms, so that the
+text grows with the nonzeros: an action whose matrix has more than
+:data:`MATRIX_LIMIT` cells and is less than a quarter full is written one
+``T: a : s : s' p`` (``O: a : s' : o p``) line per nonzero, and rewards that
+do not fit a small dense array are written as the model's own ``R:`` rules,
+in order.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ibrl.envs.pomdp.model import POMDPModel
+from ibrl.envs.pomdp.model import POMDPModel, POMDPModelError
+from ibrl.envs.pomdp.sparse import SparseRows
 
-__all__ = ["write_pomdp", "format_number"]
+__all__ = ["write_pomdp", "format_number", "MATRIX_LIMIT"]
+
+#: Matrices with at most this many cells are always written whole.
+MATRIX_LIMIT = 4096
 
 
 def format_number(x: float) -> str:
@@ -56,15 +67,14 @@ def write_pomdp(model: POMDPModel, comment: str | None = None) -> str:
         "",
     ]
     acts = model.action_names
-    for a, name in enumerate(acts):
-        out.append(f"T: {name}")
-        out += _rows(model.T[a])
+    out += _table("T", model.T_rows, acts, model.state_names, model.state_names)
+    out += _table("O", model.O_rows, acts, model.state_names, model.observation_names)
+    try:
+        Rc = model.R_compact
+    except POMDPModelError:
+        out += _rules(model)
         out.append("")
-    for a, name in enumerate(acts):
-        out.append(f"O: {name}")
-        out += _rows(model.O[a])
-        out.append("")
-    Rc = model.R_compact
+        return "\n".join(out)
     labels = (acts, model.state_names, model.state_names, model.observation_names)
 
     def label(axis: int, i: int) -> str:
@@ -83,3 +93,45 @@ def write_pomdp(model: POMDPModel, comment: str | None = None) -> str:
             out.append(f"R: {label(0, a)} : {label(1, s)} : {label(2, s2)} : * {format_number(Rc[a, s, s2, 0])}")
     out.append("")
     return "\n".join(out)
+
+
+def _table(letter: str, rows: SparseRows, acts, row_names, col_names) -> list[str]:
+    """``T:`` / ``O:`` lines: a whole matrix per action, or one line per nonzero for a large sparse one."""
+    A, S, K = rows.shape
+    out: list[str] = []
+    for a, name in enumerate(acts):
+        lo, hi = int(rows.indptr[a * S]), int(rows.indptr[(a + 1) * S])
+        if S * K <= MATRIX_LIMIT or 4 * (hi - lo) >= S * K:
+            out.append(f"{letter}: {name}")
+            mat = np.zeros((S, K))
+            for s in range(S):
+                idx, p = rows.row(a, s)
+                mat[s, idx] = p
+            out += _rows(mat)
+        else:
+            for s in range(S):
+                idx, p = rows.row(a, s)
+                head = f"{letter}: {name} : {row_names[s]} : "
+                out += [head + f"{col_names[j]} {format_number(v)}" for j, v in zip(idx.tolist(), p.tolist())]
+        out.append("")
+    return out
+
+
+def _rules(model: POMDPModel) -> list[str]:
+    """The model's ``R:`` rules in order (later ones override earlier ones when read back)."""
+    rules = model.R_rules
+    names = (model.action_names, model.state_names, model.state_names, model.observation_names)
+    S, Z = model.n_states, model.n_observations
+    out: list[str] = []
+    for i, pattern in enumerate(rules.patterns.tolist()):
+        a, s, s2, o = ("*" if x < 0 else names[k][x] for k, x in enumerate(pattern))
+        V = rules.block(i)
+        if V.shape[0] > 1:  # depends on s': the matrix form over (s', o)
+            out.append(f"R: {a} : {s}")
+            out += _rows(np.broadcast_to(V, (S, Z)))
+        elif V.shape[1] > 1:  # a row over the observations
+            out.append(f"R: {a} : {s} : {s2}")
+            out.append(" ".join(format_number(v) for v in V[0]))
+        else:
+            out.append(f"R: {a} : {s} : {s2} : {o} {format_number(V[0, 0])}")
+    return out
