@@ -1,4 +1,7 @@
 # Any Cassandra .POMDP file: ibrl env=pomdp_file env.path=/path/to/problem.POMDP
+#   env.atol=1e-4                 tolerance on each probability row's sum (default 1e-5;
+#                                 rows off by rounding are renormalised, with one warning)
+#   env.terminal_states=[goal]    states whose entry ends an episode (names or indices)
 defaults:
   - /schema/env/pomdp@_here_
   - _self_

@@ -270,6 +270,8 @@ class POMDPEnvConf:
     path: Optional[str] = None
     max_episode_steps: Optional[int] = None  # None: the problem's default
     reset_observation: Optional[str] = None  # mean | uniform | an action; None: the problem's default
+    terminal_states: Optional[List[Any]] = None  # names or indices; None: the problem's default
+    atol: Optional[float] = None  # tolerance on a file's probability row sums; None: 1e-5
 
 
 @dataclass

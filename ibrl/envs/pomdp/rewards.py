@@ -122,16 +122,11 @@ class RewardRules:
         """The rewards as a dense array of :meth:`compact_shape` (the rules applied in order)."""
         cshape = self.compact_shape()
         Rc = np.zeros(cshape)
-        for i, p in enumerate(self.patterns):
-            idx = tuple(int(x) if x >= 0 and c > 1 else slice(None) for x, c in zip(p, cshape))
-            V = self.block(i)
-            if p[2] >= 0 or cshape[2] == 1:
-                V = V[0]
-                if p[3] >= 0 or cshape[3] == 1:
-                    V = V[0]
-            elif p[3] >= 0 or cshape[3] == 1:
-                V = V[:, 0]
-            Rc[idx] = V
+        for i, p in enumerate(self.patterns.tolist()):
+            # (a, s) index the leading axes; s' and o keep their axes so that the (n2, no) block aligns
+            lead = tuple(x if x >= 0 and c > 1 else slice(None) for x, c in zip(p[:2], cshape[:2]))
+            tail = tuple(slice(x, x + 1) if x >= 0 and c > 1 else slice(None) for x, c in zip(p[2:], cshape[2:]))
+            Rc[lead + tail] = self.block(i)
         return Rc
 
     # -------------------------------------------------------------- lookups
