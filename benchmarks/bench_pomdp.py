@@ -1,26 +1,34 @@
 """Benchmark the .POMDP parser and POMDPEnv stepping.
 
-    python benchmarks/bench_pomdp.py [--steps 200000] [--repeat 5]
+    python benchmarks/bench_pomdp.py [--steps 200000] [--repeat 5] [--states 1000]
 
-Prints two tables: parse time (best of ``--repeat``) of the reference
-Hallway file (when ``../shared/pomdp-reference`` exists) and of each shipped
-problem; env steps per second for the McCallum maze and the tiger beside
-``CartPole-v1``, all in this process, each through ``gymnasium.make`` (with
-its default wrappers) and unwrapped.  Random actions are drawn beforehand so
-only ``step`` (and ``reset`` at episode ends) is timed.
+Prints three tables: parse time (best of ``--repeat``) of the reference
+files (when ``../shared/pomdp-reference`` exists) and of each shipped
+problem; a generated large problem (``random_sparse_model``: ``--states``
+states, 5 actions, 30 observations, 10-50 nonzeros per transition row, 10
+per observation row, every kind of ``R:`` rule) written as text and parsed
+back: parse time, the model's memory (``POMDPModel.nbytes``) and the peak
+traced by ``tracemalloc`` while parsing and building the env, against the
+targets (parse <= 2 s, model <= 50 MB); env steps per second for the
+shipped problems and the large one beside ``CartPole-v1``, all in this
+process, each through ``gymnasium.make`` (with its default wrappers) and
+unwrapped (target: the large problem >= 1x CartPole).  Random actions are
+drawn beforehand so only ``step`` (and ``reset`` at episode ends) is timed.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import tracemalloc
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import ibrl  # noqa: F401  (registers the ibrl ids)
-from ibrl.envs.pomdp import PROBLEMS, parse_pomdp
+from ibrl.envs.pomdp import PROBLEMS, POMDPEnv, parse_pomdp, write_pomdp
+from ibrl.envs.pomdp.generate import random_sparse_model
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "pomdp-reference"
 
@@ -62,27 +70,69 @@ def steps_per_second(env: gym.Env, n: int, seed: int = 0) -> float:
     return n / (time.perf_counter() - t)
 
 
+def big_problem(n_states: int, repeat: int):
+    """Parse time, memory and the parsed model of the generated large problem."""
+    text = write_pomdp(random_sparse_model(n_states, 5, 30, seed=0))
+    model = parse_pomdp(text, source="big.POMDP")
+    t = best_time(lambda: parse_pomdp(text, source="big.POMDP"), repeat)
+    tracemalloc.start()
+    m = parse_pomdp(text, source="big.POMDP")
+    _, parse_peak = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    before = tracemalloc.get_traced_memory()[0]
+    env = POMDPEnv(model=m)
+    env_bytes = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    del env
+    info = {
+        "text MB": len(text) / 1e6,
+        "T nonzeros": model.T_rows.nnz,
+        "O nonzeros": model.O_rows.nnz,
+        "R rules": len(model.R_rules),
+        "parse s": t,
+        "model MB (nbytes)": model.nbytes / 2**20,
+        "parse peak MB (tracemalloc)": parse_peak / 2**20,
+        "env tables MB (tracemalloc)": env_bytes / 2**20,
+        "dense (A,S,S,Obs) rewards MB": 8 * 5 * n_states * n_states * 30 / 2**20,
+    }
+    return model, info
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--states", type=int, default=1000, help="states of the generated large problem")
     args = ap.parse_args()
 
     if not REFERENCE.is_dir():
-        print(f"(no reference folder at {REFERENCE}: Hallway.pomdp not timed)")
+        print(f"(no reference folder at {REFERENCE}: the reference files are not timed)")
     print("\nparse time (best of %d)" % args.repeat)
     print(f"| {'file':<32} | {'lines':>5} | {'S':>3} | {'A':>2} | {'Obs':>3} | {'ms':>7} |")
     print(f"|{'-' * 34}|{'-' * 7}|{'-' * 5}|{'-' * 4}|{'-' * 5}|{'-' * 9}|")
     for label, lines, S, A, Z, t in parse_table(args.repeat):
         print(f"| {label:<32} | {lines:>5} | {S:>3} | {A:>2} | {Z:>3} | {t * 1e3:>7.2f} |")
 
+    big, info = big_problem(args.states, max(1, min(args.repeat, 3)))
+    print(f"\ngenerated problem: {args.states} states, 5 actions, 30 observations (seed 0)")
+    targets = {"parse s": 2.0, "model MB (nbytes)": 50.0}
+    print(f"| {'quantity':<30} | {'value':>12} | {'target':>8} |")
+    print(f"|{'-' * 32}|{'-' * 14}|{'-' * 10}|")
+    for k, v in info.items():
+        tgt = f"<= {targets[k]:g}" if k in targets else ""
+        val = f"{v:,.0f}" if isinstance(v, int) else f"{v:,.2f}"
+        print(f"| {k:<30} | {val:>12} | {tgt:>8} |")
+
     print(f"\nenv steps per second ({args.steps:,} random-action steps)")
     print(f"| {'env':<22} | {'gym.make':>12} | {'unwrapped':>12} | {'x CartPole (make)':>17} |")
     print(f"|{'-' * 24}|{'-' * 14}|{'-' * 14}|{'-' * 19}|")
     results = {}
-    for env_id in ("CartPole-v1", "ibrl/McCallumMaze-v0", "ibrl/Tiger-v0", "ibrl/CheeseMaze-v0"):
-        made = gym.make(env_id)
-        results[env_id] = (steps_per_second(made, args.steps), steps_per_second(made.unwrapped, args.steps))
+    makers = {env_id: (lambda env_id=env_id: gym.make(env_id))
+              for env_id in ("CartPole-v1", "ibrl/McCallumMaze-v0", "ibrl/Tiger-v0", "ibrl/CheeseMaze-v0")}
+    makers[f"generated {args.states}-state"] = lambda: gym.make("ibrl/POMDP-v0", model=big)
+    for label, make in makers.items():
+        made = make()
+        results[label] = (steps_per_second(made, args.steps), steps_per_second(made.unwrapped, args.steps))
         made.close()
     base = results["CartPole-v1"][0]
     for env_id, (m, u) in results.items():
