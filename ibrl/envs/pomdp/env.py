@@ -188,7 +188,8 @@ class POMDPEnv(gym.Env):
     Give exactly one of ``path`` (a ``.POMDP`` file), ``model`` (a
     :class:`POMDPModel`) or ``problem`` (a key of :data:`PROBLEMS`, whose
     defaults then apply to every argument left as None).  See the module
-    docstring for the episode semantics.
+    docstring for the episode semantics.  ``atol`` is the tolerance on a
+    file's probability row sums (default ``1e-5``; see :func:`parse_pomdp`).
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
