@@ -12,6 +12,10 @@ One step of the loop, after the environment answered action ``a_t``::
 The action recorded is the one the environment executed: when a reflex
 behaviour replaced the agent's proposal, pass it as ``executed_action`` and
 the agent learns from what really happened.
+
+When ``info`` carries ``true_state`` the agent records it per instance (for
+:meth:`InstanceAgent.neighbourhood_diagnostics`, aliasing analysis only; it
+never acts on it).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ibrl.agents.base import BaseAgent
+from ibrl.agents.diagnostics import TrueStateStore, neighbourhood_purity, true_state_of
 from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ConfigError
 
@@ -41,6 +46,9 @@ class InstanceAgent(BaseAgent):
     seed:
         Seeds the policy; same seed, same stream → same actions and values.
     """
+
+    #: today's loop passes ``info`` only to agents that ask (it feeds the true-state diagnostics)
+    uses_info = True
 
     def __init__(
         self,
@@ -85,6 +93,7 @@ class InstanceAgent(BaseAgent):
         self.policy.seed(seed)
         self._neighbourhood = None
         self._previous = None
+        self.true_states = TrueStateStore()  # aligned with the chain's time ids, evicted with it
 
     def _evaluate_newest(self) -> np.ndarray:
         chain = self.chain
@@ -98,11 +107,13 @@ class InstanceAgent(BaseAgent):
     def begin_episode(self, obs: Any, info: dict | None = None) -> int:
         """Store the episode's first instance and return the first action."""
         self.chain.begin_episode(self.encoder.encode(obs))
+        self.true_states.record(self.chain.newest, true_state_of(info), self.chain.start)
         q = self._evaluate_newest()
         self._proposed = self.policy.select(q, self.greedy)
         return self._proposed
 
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None) -> int:
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
         """Record the transition caused by ``executed_action`` and return the next action."""
         action = self._check_executed(executed_action)
         reward = self._check_reward(reward)
@@ -110,6 +121,7 @@ class InstanceAgent(BaseAgent):
         previous = self._previous = self._neighbourhood
         # action, reward and features are validated above (encoder built for this chain)
         self.chain._append_validated(action, features, reward, bool(terminated))
+        self.true_states.record(self.chain.newest, true_state_of(info), self.chain.start)
         q = self._evaluate_newest()
         if self.learning and previous is not None:
             self.update.update(self.chain, previous, action, reward, q, bool(terminated))
@@ -137,6 +149,17 @@ class InstanceAgent(BaseAgent):
     def action_values(self) -> np.ndarray:
         """``Q(s_t, ·)`` of the newest instance (a copy)."""
         return self.chain.q_buf[self.chain.slot_of(self.chain.newest)].copy()
+
+    def neighbourhood_diagnostics(self) -> dict:
+        """Purity, distinct true states and size of the newest instance's neighbourhood.
+
+        See :func:`ibrl.agents.diagnostics.neighbourhood_purity`; NaN purity
+        before the first step, with no neighbours or without recorded true states.
+        """
+        nb, store = self._neighbourhood, self.true_states
+        if nb is None:
+            return {"purity": float("nan"), "distinct_states": 0, "neighbours": 0}
+        return neighbourhood_purity(nb.ids, nb.scores, store.get, store.get(self.chain.newest))
 
     def nbytes(self) -> int:
         """Bytes held by the chain and the metric's numpy state."""

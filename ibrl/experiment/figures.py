@@ -1,10 +1,13 @@
 """Figures computed from evaluation episodes: generic ones and env-specific hooks.
 
 Every env gets ``eval_return_mean``, ``eval_return_std`` and
-``eval_episode_length_mean``.  An env whose evaluation ``info`` carries
-what a hook needs gets its figures too; :class:`KheperaHook` computes the
-seed paper's (Ribeiro & Hemerly 1999) from the ``info`` sequences and draws
-the Figure-2-style paths.  A new env adds a hook to :data:`EVAL_HOOKS`.
+``eval_episode_length_mean``; an agent with neighbourhoods on an env with
+``info["true_state"]`` also gets ``neighbour_purity`` and
+``neighbour_distinct_states``
+(:func:`ibrl.agents.diagnostics.aggregate_neighbourhood`).  An env whose
+evaluation ``info`` carries what a hook needs gets its figures too;
+:class:`KheperaHook` computes the seed paper's (Ribeiro & Hemerly 1999)
+from the ``info`` sequences and draws the Figure-2-style paths.  A new env adds a hook to :data:`EVAL_HOOKS`.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+from ibrl.agents.diagnostics import aggregate_neighbourhood
 
 
 @dataclass
@@ -27,6 +32,7 @@ class EvalEpisode:
     layers: list[str] = field(default_factory=list)
     infos: list[dict] = field(default_factory=list)
     collisions: int = 0
+    diagnostics: list[dict] = field(default_factory=list)  # per step: the player's neighbourhood_diagnostics()
 
     @property
     def ret(self) -> float:
@@ -53,6 +59,7 @@ def generic_figures(episodes: Sequence[EvalEpisode]) -> dict[str, float]:
         "eval_episodes": int(len(episodes)),
         "eval_reflex_activations": int(sum(e.overrides for e in episodes)),
         "eval_collisions": int(sum(e.collisions for e in episodes)),
+        **aggregate_neighbourhood(e.diagnostics for e in episodes),
     }
 
 

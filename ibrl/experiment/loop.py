@@ -132,6 +132,8 @@ def evaluate(agent, env, arbiter, eval_cfg, seed: int, n_episodes: int) -> list[
             ep.collisions += bool(info.get("collision", False))
             learner_reward = penalty if (decision.overridden and penalty is not None) else reward
             proposal = agent_step(player, obs, learner_reward, terminated, truncated, decision.action, info)
+            if hasattr(player, "neighbourhood_diagnostics"):  # aliasing diagnostics (figures: neighbour_purity)
+                ep.diagnostics.append(player.neighbourhood_diagnostics())
             if terminated or truncated:
                 break
         episodes.append(ep)

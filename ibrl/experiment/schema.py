@@ -148,6 +148,17 @@ class WindowQConf:
 
 
 @dataclass
+class PoseQConf:
+    """PRIVILEGED oracle: tabular Q on the env's info["true_state"] (not a partial-observability learner)."""
+
+    _target_: str = "ibrl.agents.PoseQ"
+    alpha: float = 0.2
+    gamma: float = 0.9
+    epsilon: float = 0.1
+    initial_q: float = 0.0
+
+
+@dataclass
 class RandomAgentConf:
     _target_: str = "ibrl.agents.RandomAgent"
 
@@ -360,6 +371,7 @@ SCHEMAS: dict[str, dict[str, type]] = {
         "instance": InstanceAgentConf,
         "tabular_q": TabularQConf,
         "window_q": WindowQConf,
+        "pose_q": PoseQConf,
         "random": RandomAgentConf,
         "behaviour": BehaviourAgentConf,
     },

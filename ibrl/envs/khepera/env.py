@@ -31,7 +31,13 @@ radians, ``orientation`` compass index, ``region`` (0..5, column + 3 * row),
 ``distance_to_light`` mm, ``collision`` (the disc touched a wall or box
 during this step's physics substeps, from pymunk's contact callback),
 ``proximity`` and ``light`` (the 8 raw readings as perceived, float arrays;
-sensor order in :mod:`ibrl.envs.khepera.sensors`).
+sensor order in :mod:`ibrl.envs.khepera.sensors`), ``true_state``
+``(int(x // 27.5), int(y // 27.5), orientation)``: the pose cell on a
+``TRUE_STATE_CELL`` = 27.5 mm grid (one forward step) and the heading, for
+privileged baselines (``pose_q``) and aliasing diagnostics, never observed.
+Without motor noise and until a contact pushes it off, the robot moves on
+its start's 27.5 mm lattice, so a cell holds at most one of the poses it
+visits; after a contact two poses less than a step apart can share a cell.
 
 ``reset(options={"start": (x, y, heading)})`` places the robot (``heading``
 an int is a compass index, a float radians); ``{"start": k}`` uses
@@ -68,6 +74,8 @@ from ibrl.envs.khepera.sensors import BRIGHT, DARK, PROXIMITY_MAX, PROXIMITY_RAN
 
 FORWARD, TURN_RIGHT, TURN_LEFT = 0, 1, 2
 OBS_NVEC = (6, 4, 4, 4, 4, 4, 4, 4, 4, 4)
+#: Cell size (mm) of ``info["true_state"]``: one forward step.
+TRUE_STATE_CELL = FORWARD_STEP
 
 
 class KheperaLightEnv(gymnasium.Env):
@@ -261,6 +269,7 @@ class KheperaLightEnv(gymnasium.Env):
             "collision": collided,
             "proximity": prox,
             "light": light,
+            "true_state": (int(x // TRUE_STATE_CELL), int(y // TRUE_STATE_CELL), o),
         }
         self._ray = ray
         return obs, reward, info

@@ -26,7 +26,9 @@ Episode semantics (what :class:`POMDPEnv` does):
   tiger's doors, if you want one trial per episode).
 - ``max_episode_steps``: the episode is *truncated* after that many steps
   (``0``: never).  ``None`` takes the problem's default (1000 for a file).
-- ``info["state"]`` is the hidden state index, for analysis only.
+- ``info["state"]`` and ``info["true_state"]`` (the key every env that knows
+  its hidden state uses, see the ``pose_q`` oracle) are the hidden state
+  index (int), for analysis and privileged baselines only.
 
 All randomness comes from ``self.np_random``; each draw is one
 ``np_random.random()`` and a binary search of a precomputed cumulative row.
@@ -258,7 +260,7 @@ class POMDPEnv(gym.Env):
         o = bisect_right(self._O0_cdf[s], rand())
         self._state, self._t = s, 0
         self._last = (-1, o, 0.0)
-        return o, {"state": s}
+        return o, {"state": s, "true_state": s}
 
     def step(self, action):
         s = self._state
@@ -284,7 +286,7 @@ class POMDPEnv(gym.Env):
         self._last = (a, o, r)
         terminated = self._is_terminal_state[s2] or self._is_terminal_action[a]
         truncated = self._t >= self._limit
-        return o, r, terminated, truncated, {"state": s2}
+        return o, r, terminated, truncated, {"state": s2, "true_state": s2}
 
     def render(self):
         if self.render_mode != "ansi":

@@ -1,0 +1,162 @@
+"""Aliasing diagnostics: how many of an instance's neighbours share its true state.
+
+An instance-based agent treats the instances its metric selects as "the same
+situation".  When the env knows its hidden state and exposes it as
+``info["true_state"]`` (the Khepera pose cell, a ``.POMDP`` hidden state),
+the neighbourhood can be checked against it:
+
+* ``purity``: the score-weighted share of the selected neighbours whose true
+  state equals the current instance's (1: the metric only merges instances
+  of the same state; low: it merges aliased states);
+* ``distinct_states``: how many different true states lie behind the
+  neighbourhood;
+* ``neighbours``: how many neighbours were selected.
+
+The neighbourhood is the union over actions (a per-action pool such as
+NSM's votes with different instances for each action); a neighbour listed
+for several actions counts once, with its score.  Neighbours whose true
+state was not recorded are counted in ``neighbours`` but left out of
+``purity`` and ``distinct_states``.  These numbers are for analysis: the
+agent never acts on them.
+
+:class:`TrueStateStore` is the agent-side record of the true state of every
+stored instance; :func:`neighbourhood_purity` the pure computation;
+:func:`aggregate_neighbourhood` the evaluation-side summary that goes into
+``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Hashable, Iterable, Mapping, Sequence
+
+from ibrl.core.errors import ObservationError
+
+#: The ``info`` key an env's true hidden state comes under.
+TRUE_STATE_KEY = "true_state"
+
+
+def true_state_of(info: Mapping | None) -> Hashable | None:
+    """``info["true_state"]``, or ``None`` if ``info`` is missing or lacks it.
+
+    Raises :class:`~ibrl.core.errors.ObservationError` if the value is not
+    hashable (it is used as a dict key and compared with ``==``).
+    """
+    if info is None:
+        return None
+    state = info.get(TRUE_STATE_KEY)
+    if state is not None:
+        try:
+            hash(state)
+        except TypeError:
+            raise ObservationError(
+                f'info["{TRUE_STATE_KEY}"] must be hashable (an int or a tuple of ints), '
+                f"got {type(state).__name__} {state!r}"
+            ) from None
+    return state
+
+
+class TrueStateStore:
+    """The true state of each stored instance, keyed by the chain's time id.
+
+    ``record(time_id, state, oldest_held)`` after each append (``state``
+    ``None``: unknown, nothing stored); entries older than ``oldest_held``
+    (the chain's ``start``, which moves as a capacity evicts instances) are
+    dropped on the way, so the store holds what the chain holds.  O(1)
+    amortised per call: the oldest pointer only moves forward.
+    """
+
+    def __init__(self):
+        self._states: dict[int, Hashable] = {}
+        self._oldest = 0
+
+    def record(self, time_id: int, state: Hashable | None, oldest_held: int) -> None:
+        states = self._states
+        if not states:
+            self._oldest = max(self._oldest, int(oldest_held))
+        while self._oldest < oldest_held:
+            states.pop(self._oldest, None)
+            self._oldest += 1
+        if state is not None and time_id >= oldest_held:
+            states[int(time_id)] = state
+
+    def get(self, time_id: int) -> Hashable | None:
+        """The recorded true state of ``time_id``, ``None`` if unknown or evicted."""
+        return self._states.get(int(time_id))
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+
+def _union(ids_per_action: Iterable, scores_per_action: Iterable) -> dict[int, float]:
+    """Each neighbour once, with its score (the first listing wins; a metric gives one score per id)."""
+    union: dict[int, float] = {}
+    seen_arrays: set[int] = set()
+    for ids, scores in zip(ids_per_action, scores_per_action):
+        if id(ids) in seen_arrays:  # a global pool shares one array across actions
+            continue
+        seen_arrays.add(id(ids))
+        for i, s in zip(ids.tolist() if hasattr(ids, "tolist") else ids,
+                        scores.tolist() if hasattr(scores, "tolist") else scores):
+            union.setdefault(int(i), float(s))
+    return union
+
+
+def neighbourhood_purity(ids_per_action: Sequence, scores_per_action: Sequence,
+                         state_of: Callable[[int], Hashable | None], current: Hashable | None) -> dict[str, float]:
+    """Purity, distinct true states and size of one neighbourhood.
+
+    Parameters
+    ----------
+    ids_per_action, scores_per_action:
+        A :class:`~ibrl.core.protocols.Neighbourhood`'s ``ids`` and
+        ``scores`` (per action: int time ids, positive float scores).
+    state_of:
+        Time id -> recorded true state, ``None`` when unknown.
+    current:
+        The true state of the instance whose neighbourhood this is
+        (``None``: unknown).
+
+    Returns
+    -------
+    dict
+        ``purity`` (float in [0, 1]; NaN with no neighbours, no known
+        neighbour state or an unknown current state), ``distinct_states``
+        (int, among the neighbours with a known state) and ``neighbours``
+        (int, the size of the union).
+    """
+    union = _union(ids_per_action, scores_per_action)
+    known = [(state_of(i), s) for i, s in union.items()]
+    known = [(st, s) for st, s in known if st is not None]
+    distinct = len({st for st, _ in known})
+    total = sum(s for _, s in known)
+    if current is None or not known or total <= 0:
+        purity = math.nan
+    else:
+        purity = sum(s for st, s in known if st == current) / total
+    return {"purity": float(purity), "distinct_states": int(distinct), "neighbours": int(len(union))}
+
+
+def aggregate_neighbourhood(per_episode: Iterable[Sequence[Mapping[str, Any]]]) -> dict[str, float]:
+    """Evaluation summary of per-step diagnostics (one sequence per episode).
+
+    Over the steps whose purity is defined (at least one neighbour with a
+    known true state, current state known): ``neighbour_purity`` the mean
+    purity, ``neighbour_distinct_states`` the mean number of distinct true
+    states.  Returns ``{}`` when no step qualifies (an agent without
+    neighbourhoods, an env without ``info["true_state"]``), so runs that
+    cannot be diagnosed add no columns to ``metrics.json``.
+    """
+    purities, distinct = [], []
+    for episode in per_episode:
+        for step in episode:
+            p = float(step.get("purity", math.nan))
+            if math.isfinite(p):
+                purities.append(p)
+                distinct.append(float(step["distinct_states"]))
+    if not purities:
+        return {}
+    return {
+        "neighbour_purity": sum(purities) / len(purities),
+        "neighbour_distinct_states": sum(distinct) / len(distinct),
+    }
