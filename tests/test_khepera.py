@@ -405,3 +405,42 @@ def test_plot_paths_writes_png_atomically(tmp_path):
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     assert [p.name for p in out.parent.iterdir()] == ["paths.png"]  # no temp file left behind
+
+
+# ------------------------------------------------------------------ true state
+def test_true_state_is_the_pose_cell_and_orientation():
+    env = KheperaLightEnv(sensor_noise=0.05, motor_noise=0.05)
+    obs, info = env.reset(seed=4)
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        x, y = info["position"]
+        assert info["true_state"] == (int(x // 27.5), int(y // 27.5), info["orientation"])
+        assert all(isinstance(v, int) for v in info["true_state"])
+        obs, reward, terminated, truncated, info = env.step(int(rng.integers(3)))
+
+
+@pytest.mark.parametrize("start", [None, 0, 1, 2])
+def test_noise_free_robot_stays_on_its_lattice_one_pose_per_cell(start):
+    """Until its first contact the robot moves on its start's 27.5 mm lattice: a cell never holds two poses."""
+    env = KheperaLightEnv()
+    moved = reentries = 0
+    for episode in range(15):
+        rng = np.random.default_rng(episode)
+        obs, info = env.reset(seed=episode, options=None if start is None else {"start": start})
+        x0, y0 = info["position"]
+        seen: dict[tuple, tuple[float, float]] = {}
+        previous = None
+        for _ in range(400):
+            x, y = info["position"]
+            # on the lattice: whole forward steps away from the start
+            assert (x - x0) / FORWARD_STEP == pytest.approx(round((x - x0) / FORWARD_STEP), abs=1e-6)
+            assert (y - y0) / FORWARD_STEP == pytest.approx(round((y - y0) / FORWARD_STEP), abs=1e-6)
+            cell = info["true_state"][:2]
+            reentries += cell in seen and cell != previous
+            previous = cell
+            assert math.dist(seen.setdefault(cell, (x, y)), (x, y)) < 1e-6, f"two poses in cell {cell}"
+            obs, reward, terminated, truncated, info = env.step(int(rng.choice(3, p=[0.4, 0.3, 0.3])))
+            if info["collision"]:
+                break  # a contact stops the disc short: off the lattice from here on
+            moved += 1
+    assert moved >= 300 and reentries >= 30  # cells are re-entered often enough for the check to bite

@@ -270,3 +270,17 @@ def test_big_model_uses_array_rows():
     env.reset(seed=0)
     states = [env.step(0)[4]["state"] for _ in range(9)]
     assert all(0 <= s < S for s in states) and len(set(states)) > 5
+
+
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_info_true_state_is_the_hidden_state(name):
+    env = POMDPEnv(problem=name)
+    obs, info = env.reset(seed=3)
+    assert info["true_state"] == info["state"] == env.state and isinstance(info["true_state"], int)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        obs, r, term, trunc, info = env.step(int(rng.integers(env.action_space.n)))
+        assert info["true_state"] == info["state"] == env.state and isinstance(info["true_state"], int)
+        if term or trunc:
+            obs, info = env.reset()
+            assert info["true_state"] == env.state
