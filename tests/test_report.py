@@ -143,3 +143,22 @@ def test_mixed_job_folder_names_do_not_crash(tmp_path):
     fake_run(tmp_path, "stopped", "nsm", 2, 0.0, metrics=False)
     summary = build_report(tmp_path, tmp_path)
     assert summary["groups"] == {"agent=nsm": 2} and len(summary["failed"]) == 1
+
+
+def test_aliasing_table_when_runs_carry_purity(tmp_path):
+    for job, (agent, purity) in enumerate([("nsm", 0.9), ("nsm", 0.7), ("wnnm", 0.5), ("tabular_q", None)]):
+        d = fake_run(tmp_path, job, agent, job, 1.0)
+        if purity is not None:
+            m = json.loads((d / "metrics.json").read_text())
+            m.update(neighbour_purity=purity, neighbour_distinct_states=2.0)
+            (d / "metrics.json").write_text(json.dumps(m))
+    build_report(tmp_path, tmp_path / "out", metrics=["eval_return_mean"])
+    md = (tmp_path / "out" / "report.md").read_text()
+    section = md.split("## Aliasing diagnostics", 1)[1]
+    assert "| group | neighbour_purity | neighbour_distinct_states | eval_return_mean |" in section
+    nsm = next(line for line in section.splitlines() if line.startswith("| agent=nsm |"))
+    assert nsm.split(" | ")[1].startswith("0.8 ± ") and "(2)" in nsm
+    assert "agent=tabular_q" not in section  # no diagnostics, no row
+    fake_run(tmp_path / "plain", 0, "nsm", 0, 1.0)
+    build_report(tmp_path / "plain", tmp_path / "out2")
+    assert "Aliasing diagnostics" not in (tmp_path / "out2" / "report.md").read_text()

@@ -34,6 +34,11 @@ never get there are counted, not averaged: the cell's n is how many did).
 Unlike ``steps_to_criterion`` (each run's own best) it compares agents
 against one bar.
 
+When runs carry the aliasing diagnostics (``neighbour_purity``,
+``neighbour_distinct_states``: instance-based agents on envs with
+``info["true_state"]``), ``report.md`` adds an "Aliasing diagnostics" table
+of them beside ``eval_return_mean``, whatever ``--metrics`` says.
+
 Runs without a valid ``metrics.json`` (crashed, interrupted, still
 running) are listed in the report with the reason, never a crash.
 """
@@ -312,6 +317,7 @@ def build_report(root: Path, out: Path, metrics: list[str] | None = None, group_
         plots_left = plots
     for p in plots_left:
         lines += [f"![{p.stem}]({p.name})", ""]
+    lines += _aliasing_lines(groups)
     if failed:
         lines += ["## Incomplete or failed runs", ""]
         lines += [f"- `{r.path.relative_to(root) if r.path != root else r.path}`: {r.problem}" for r in failed]
@@ -319,6 +325,30 @@ def build_report(root: Path, out: Path, metrics: list[str] | None = None, group_
     atomic_write_text(out / "report.md", "\n".join(lines))
     return {"groups": {_label(g): len(m) for g, m in groups.items()}, "table": table, "targets": targets,
             "failed": {str(r.path): r.problem for r in failed}, "plots": [str(p) for p in plots]}
+
+
+#: figures of the aliasing table (ibrl.agents.diagnostics.aggregate_neighbourhood), then the return
+ALIASING_KEYS = ("neighbour_purity", "neighbour_distinct_states", "eval_return_mean")
+
+
+def _aliasing_lines(groups: dict[tuple, list[Run]]) -> list[str]:
+    """The "Aliasing diagnostics" table of report.md; empty when no run has ``neighbour_purity``."""
+    with_purity = {g: m for g, m in groups.items() if any(_numeric(r.metrics.get(ALIASING_KEYS[0])) for r in m)}
+    if not with_purity:
+        return []
+    lines = ["## Aliasing diagnostics", "",
+             "`neighbour_purity`: the score-weighted share of an instance's selected neighbours whose true state "
+             "(`info[\"true_state\"]`) is its own, averaged over the final evaluation's steps; "
+             "`neighbour_distinct_states`: how many true states lie behind one neighbourhood. For analysis "
+             "only: the agents never see the true state. Mean ± 95% CI half-width (n runs).", "",
+             "| group | " + " | ".join(ALIASING_KEYS) + " |", "|" + "---|" * (len(ALIASING_KEYS) + 1)]
+    for group, members in with_purity.items():
+        row = [_label(group)]
+        for key in ALIASING_KEYS:
+            c = summarise([float(r.metrics[key]) for r in members if _numeric(r.metrics.get(key))])
+            row.append("" if c["n"] == 0 else f"{_fmt(c['mean'])} ± {_fmt(c['ci95'])} ({c['n']})")
+        lines.append("| " + " | ".join(row) + " |")
+    return lines + [""]
 
 
 def _curve_name(env: str) -> str:
