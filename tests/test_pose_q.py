@@ -170,3 +170,13 @@ def test_env_without_true_state_stops_the_run_at_the_first_step(tmp_path):
                    "train.steps=10", "output.plots=false")
     with pytest.raises(ObservationError, match="info has no 'true_state'"):
         run(cfg, tmp_path)
+
+
+def test_learn_from_suppressed_credits_the_previous_true_state():
+    env = CueCorridor()
+    agent = make_agent("pose_q", env.observation_space, env.action_space, seed=0, alpha=0.5)
+    obs = np.array([0, 1])
+    agent.begin_episode(obs, {"true_state": "S"})
+    agent.step(obs, 0.0, False, False, executed_action=0, info={"true_state": "T"})
+    agent.learn_from_suppressed(1, -2.0)  # the vetoed proposal was action 1, taken from S
+    assert agent.table["S"][1] == -1.0 and agent.table["T"][1] == 0.0
