@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from ibrl.agents.baselines import RandomAgent, TabularQ, WindowQ
 from ibrl.agents.estimators import UniformMean, WeightedMean
+from ibrl.agents.exploration import NoveltyBonus, action_familiarity
 from ibrl.agents.instance import InstanceAgent
 from ibrl.agents.policies import EpsilonGreedy, Softmax
 from ibrl.agents.presets import kernel_agent, nsm_agent, wnnm_agent
 from ibrl.agents.selectors import TopKSelector, top_k
-from ibrl.agents.updates import NSMUpdate, QUpdate, WNNMUpdate, make_update
+from ibrl.agents.updates import NSMUpdate, QUpdate, UpdateRuleBase, WNNMUpdate, make_update
+from ibrl.agents.updates_chain import WNNMLambdaUpdate, WNNMReplayUpdate
 from ibrl.core.registry import AGENTS
 
 AGENTS.register("instance", InstanceAgent)
@@ -32,6 +34,7 @@ def make_agent(name: str, observation_space, action_space, seed: int | None = No
 
 __all__ = [
     "InstanceAgent", "TopKSelector", "top_k", "WeightedMean", "UniformMean", "WNNMUpdate", "NSMUpdate",
-    "QUpdate", "EpsilonGreedy", "Softmax", "TabularQ", "WindowQ", "RandomAgent",
+    "QUpdate", "UpdateRuleBase", "WNNMReplayUpdate", "WNNMLambdaUpdate", "EpsilonGreedy", "Softmax",
+    "NoveltyBonus", "action_familiarity", "TabularQ", "WindowQ", "RandomAgent",
     "nsm_agent", "wnnm_agent", "kernel_agent", "make_agent", "make_update", "AGENTS",
 ]

@@ -7,7 +7,8 @@ One step of the loop, after the environment answered action ``a_t``::
     N_t = selector.select(chain, positions, d)  # K nearest
     Q(s_t) = estimator.estimate(chain, N_t)     # stored as Q[t, ·]
     update.update(chain, N_{t-1}, a_t, r_t, Q(s_t), terminated)
-    a_{t+1} = policy.select(Q(s_t))
+    update.end_episode(chain)                   # only when the episode ended
+    a_{t+1} = policy.select(Q(s_t), greedy, PolicyContext(chain, N_t))
 
 The action recorded is the one the environment executed: when a reflex
 behaviour replaced the agent's proposal, pass it as ``executed_action`` and
@@ -23,6 +24,7 @@ import numpy as np
 from ibrl.agents.base import BaseAgent
 from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ConfigError
+from ibrl.core.protocols import PolicyContext
 
 
 class InstanceAgent(BaseAgent):
@@ -73,6 +75,9 @@ class InstanceAgent(BaseAgent):
             validate = getattr(part, "validate", None)
             if validate is not None:
                 validate()
+        if not callable(getattr(update, "end_episode", None)):
+            raise ConfigError(f"InstanceAgent: update rule {type(update).__name__} has no end_episode(chain) method; "
+                              "subclass ibrl.agents.UpdateRuleBase (a no-op hook) or define one")
         self.chain = InstanceChain(
             self.encoder.n_features,
             self.n_actions,
@@ -99,7 +104,7 @@ class InstanceAgent(BaseAgent):
         """Store the episode's first instance and return the first action."""
         self.chain.begin_episode(self.encoder.encode(obs))
         q = self._evaluate_newest()
-        self._proposed = self.policy.select(q, self.greedy)
+        self._proposed = self.policy.select(q, self.greedy, PolicyContext(self.chain, self._neighbourhood))
         return self._proposed
 
     def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None) -> int:
@@ -114,9 +119,11 @@ class InstanceAgent(BaseAgent):
         if self.learning and previous is not None:
             self.update.update(self.chain, previous, action, reward, q, bool(terminated))
         if terminated or truncated:
+            if self.learning:
+                self.update.end_episode(self.chain)
             self._proposed = None
             return int(np.argmax(q))
-        self._proposed = self.policy.select(q, self.greedy)
+        self._proposed = self.policy.select(q, self.greedy, PolicyContext(self.chain, self._neighbourhood))
         return self._proposed
 
     def learn_from_suppressed(self, action: int, reward: float) -> None:

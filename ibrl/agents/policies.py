@@ -47,7 +47,8 @@ class EpsilonGreedy(_SeededPolicy):
         if not 0.0 <= float(self.epsilon) <= 1.0:
             raise ConfigError(f"policy: epsilon must be in [0, 1], got {self.epsilon}")
 
-    def select(self, q: np.ndarray, greedy: bool = False) -> int:
+    def select(self, q: np.ndarray, greedy: bool = False, context=None) -> int:
+        """ε-greedy on ``q``; ``context`` is not used."""
         if not greedy and self.epsilon and self.rng.random() < self.epsilon:
             return int(self.rng.integers(q.shape[0]))
         return self.greedy_action(q)
@@ -63,7 +64,8 @@ class Softmax(_SeededPolicy):
         if not (float(self.temperature) > 0 and math.isfinite(float(self.temperature))):
             raise ConfigError(f"policy: temperature must be a positive number, got {self.temperature}")
 
-    def select(self, q: np.ndarray, greedy: bool = False) -> int:
+    def select(self, q: np.ndarray, greedy: bool = False, context=None) -> int:
+        """A draw from the Boltzmann distribution of ``q``; ``context`` is not used."""
         if greedy:
             return self.greedy_action(q)
         z = (q - q.max()) / float(self.temperature)

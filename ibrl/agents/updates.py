@@ -6,6 +6,10 @@
 * ``nsm`` (McCallum): every voter ``i`` for the executed action moves
   towards *its own* successor, ``r_{i+1} + γ max_a Q[i+1, a]``.
 * ``q``: one-step Q-learning on the previous instance alone.
+
+Every rule derives from :class:`UpdateRuleBase`, whose ``end_episode`` hook
+does nothing; rules with per-episode state (:mod:`ibrl.agents.updates_chain`)
+override it.
 """
 
 from __future__ import annotations
@@ -30,7 +34,20 @@ def _check_gamma(value: float) -> None:
         raise ConfigError(f"update: gamma must be in [0, 1], got {value}")
 
 
-class WNNMUpdate(Params):
+class UpdateRuleBase(Params):
+    """What every update rule shares: the optional episode-end hook of the UpdateRule protocol, a no-op.
+
+    Subclass it for a plugin rule: :class:`ibrl.agents.InstanceAgent` calls
+    ``end_episode(chain)`` when an episode ends and refuses (ConfigError) a
+    rule that has no such method.
+    """
+
+    def end_episode(self, chain) -> None:
+        """Nothing to do: this rule keeps no per-episode state."""
+        return None
+
+
+class WNNMUpdate(UpdateRuleBase):
     """``Q[i, a_t] += α ŵ_i (r_t + γ max_a Q(s_t, a) − Q[i, a_t])`` for each neighbour ``i`` of ``s_{t-1}``.
 
     ``weights`` sets the spreading factor ``ŵ_i`` from the raw scores
@@ -82,7 +99,7 @@ class WNNMUpdate(Params):
         column[slots] = current + (target - current) * (d * coef)
 
 
-class NSMUpdate(Params):
+class NSMUpdate(UpdateRuleBase):
     """McCallum's rule: each voter ``i`` for the executed action, ``q_i ← (1−β) q_i + β (r_{i+1} + γ U(s_{i+1}))``.
 
     ``q_i = Q[i, a]`` with ``a`` the executed action (the voter's own next
@@ -127,7 +144,7 @@ class NSMUpdate(Params):
 _PYTHON_BELOW = 12
 
 
-class QUpdate(Params):
+class QUpdate(UpdateRuleBase):
     """One-step Q-learning on the previous instance alone: ``Q[t-1, a_t] += α (r_t + γ max Q(s_t) − Q[t-1, a_t])``."""
 
     def __init__(self, alpha: float = 0.2, gamma: float = 0.9):
@@ -157,4 +174,4 @@ def make_update(name: str, **params):
     return UPDATES.get(name)(**params)
 
 
-__all__ = ["WNNMUpdate", "NSMUpdate", "QUpdate", "make_update"]
+__all__ = ["UpdateRuleBase", "WNNMUpdate", "NSMUpdate", "QUpdate", "make_update"]

@@ -18,14 +18,14 @@ from ibrl.core.errors import (
     UnknownNameError,
 )
 from ibrl.core.params import Params
-from ibrl.core.protocols import Agent, Behaviour, Estimator, Metric, Neighbourhood, Policy, Selector, UpdateRule
+from ibrl.core.protocols import Agent, Behaviour, Estimator, Metric, Neighbourhood, Policy, PolicyContext, Selector, UpdateRule
 from ibrl.core.registry import AGENTS, ENVS, METRICS, UPDATES, Registry
 
 __all__ = [
     "AGENTS", "ENVS", "METRICS", "UPDATES", "LEARNER",
     "Agent", "Arbiter", "Behaviour", "ChainFormatError", "ConfigError", "Decision", "Encoder", "Estimator",
     "IbrlError", "Instance", "InstanceChain", "InvalidInstanceError", "Metric", "MetricCheckError",
-    "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy",
+    "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy", "PolicyContext",
     "Registry", "Selector", "UnknownNameError", "UpdateRule",
     "check_metric", "global_features_of", "make_encoder", "mark_global_features",
 ]

@@ -185,6 +185,20 @@ class UpdateRule(Protocol):
     action actually executed, ``reward`` the reward received, ``q_now`` the
     estimate for ``t`` and ``terminal`` whether ``t`` ends the episode (no
     bootstrap).  It writes into ``chain.q`` in place and returns nothing.
+
+    ``end_episode(chain)`` is called once when an episode ends (terminated
+    or truncated), after that episode's last ``update``, and only while the
+    agent learns: rules that keep per-episode state (a replay buffer,
+    eligibility traces) use it and clear that state.  Rules without
+    per-episode state inherit the no-op of
+    :class:`ibrl.agents.updates.UpdateRuleBase`.
+
+    ``update`` may be called a second time for the same newest instance:
+    with the experiment option ``arbiter.penalise_proposal`` the agent
+    credits a vetoed proposal as an extra, terminal one-step transition
+    from ``t-1`` (:meth:`ibrl.agents.InstanceAgent.learn_from_suppressed`).
+    Rules with per-episode state treat such a call as that one-step update
+    only (it is not a step of the episode).
     """
 
     def update(
@@ -219,18 +233,44 @@ class UpdateRule(Protocol):
         """
         ...
 
+    def end_episode(self, chain: InstanceChain) -> None:
+        """The episode whose last instance is ``chain.newest`` ended; returns None.
+
+        Called after the episode's last :meth:`update`, only while learning.
+        May change ``chain.q_buf`` in place (an episode replay does) and must
+        leave the rule ready for a new episode (per-episode state cleared).
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class PolicyContext:
+    """What an instance-based agent knows about the newest instance, for a policy.
+
+    ``chain`` is the agent's chain (read only) and ``neighbourhood`` the
+    neighbours found for its newest instance (the ones ``q`` was estimated
+    from).  Policies that only look at ``q`` ignore it.
+    """
+
+    chain: InstanceChain
+    neighbourhood: Neighbourhood
+
 
 @runtime_checkable
 class Policy(Protocol):
     """Picks an action from action values.
 
-    ``select(q, greedy)`` returns an int in ``[0, len(q))``; with
+    ``select(q, greedy, context)`` returns an int in ``[0, len(q))``; with
     ``greedy=True`` it returns a maximiser of ``q`` (ties broken by the
-    policy's own generator).  ``seed(seed)`` resets the generator;
-    ``get_state``/``set_state`` capture it for checkpoints.
+    policy's own generator) and ignores ``context``: exploration bonuses
+    shape training, never the greedy evaluation.  ``context`` is a
+    :class:`PolicyContext` when an :class:`ibrl.agents.InstanceAgent`
+    calls, ``None`` from agents without a chain (``WindowQ``); a policy that
+    needs it raises ConfigError when it is missing.  ``seed(seed)`` resets
+    the generator; ``get_state``/``set_state`` capture it for checkpoints.
     """
 
-    def select(self, q: np.ndarray, greedy: bool = False) -> int:
+    def select(self, q: np.ndarray, greedy: bool = False, context: PolicyContext | None = None) -> int:
         """An action for the action values ``q``.
 
         Parameters
@@ -238,7 +278,9 @@ class Policy(Protocol):
         q:
             float64, shape ``(n_actions,)``, ``n_actions >= 1``.
         greedy:
-            ``True``: a maximiser of ``q`` (no exploration).
+            ``True``: a maximiser of ``q`` (no exploration, ``context`` unused).
+        context:
+            The chain and the newest instance's neighbourhood, or ``None``.
 
         Returns
         -------

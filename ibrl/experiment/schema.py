@@ -70,6 +70,30 @@ class WNNMUpdateConf:
 
 
 @dataclass
+class WNNMReplayUpdateConf:
+    """Eq. 2 online plus ``sweeps`` backward replays of each finished episode."""
+
+    _target_: str = "ibrl.agents.WNNMReplayUpdate"
+    alpha: float = 0.2
+    gamma: float = 0.9
+    weights: str = "max"  # max | sum | raw
+    sweeps: int = 1
+
+
+@dataclass
+class WNNMLambdaUpdateConf:
+    """Eq. 2 with eligibility traces over neighbourhoods (naive Q(λ); ``watkins`` cuts after exploring)."""
+
+    _target_: str = "ibrl.agents.WNNMLambdaUpdate"
+    alpha: float = 0.2
+    gamma: float = 0.9
+    weights: str = "max"  # max | sum | raw
+    lam: float = 0.9
+    trace_cutoff: float = 0.01
+    watkins: bool = False
+
+
+@dataclass
 class NSMUpdateConf:
     _target_: str = "ibrl.agents.NSMUpdate"
     beta: float = 0.1
@@ -90,6 +114,16 @@ class QUpdateConf:
 class EpsilonGreedyConf:
     _target_: str = "ibrl.agents.EpsilonGreedy"
     epsilon: float = 0.1
+
+
+@dataclass
+class NoveltyBonusConf:
+    """ε-greedy on Q + β / sqrt(1 + n(a)), n(a) the familiarity of action a in the neighbourhood."""
+
+    _target_: str = "ibrl.agents.NoveltyBonus"
+    beta: float = 0.5
+    epsilon: float = 0.1
+    familiarity: str = "score"  # score | count
 
 
 @dataclass
@@ -354,8 +388,9 @@ class Config:
 
 SCHEMAS: dict[str, dict[str, type]] = {
     "metric": {"nsm": NSMMetricConf, "wnnm": WNNMMetricConf, "rbf": RBFMetricConf, "hamming": HammingMetricConf},
-    "update": {"wnnm": WNNMUpdateConf, "nsm": NSMUpdateConf, "q": QUpdateConf},
-    "policy": {"epsilon_greedy": EpsilonGreedyConf, "softmax": SoftmaxConf},
+    "update": {"wnnm": WNNMUpdateConf, "wnnm_replay": WNNMReplayUpdateConf, "wnnm_lambda": WNNMLambdaUpdateConf,
+               "nsm": NSMUpdateConf, "q": QUpdateConf},
+    "policy": {"epsilon_greedy": EpsilonGreedyConf, "softmax": SoftmaxConf, "novelty": NoveltyBonusConf},
     "agent": {
         "instance": InstanceAgentConf,
         "tabular_q": TabularQConf,

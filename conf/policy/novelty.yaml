@@ -1,0 +1,3 @@
+defaults:
+  - /schema/policy/novelty@_here_
+  - _self_

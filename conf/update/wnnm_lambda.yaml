@@ -1,0 +1,3 @@
+defaults:
+  - /schema/update/wnnm_lambda@_here_
+  - _self_

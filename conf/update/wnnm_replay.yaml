@@ -1,0 +1,3 @@
+defaults:
+  - /schema/update/wnnm_replay@_here_
+  - _self_
