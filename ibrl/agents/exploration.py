@@ -53,6 +53,10 @@ def action_familiarity(context: PolicyContext, counted: bool = False) -> np.ndar
 class NoveltyBonus(_SeededPolicy):
     """ε-greedy on ``Q⁺(a) = Q(a) + β / sqrt(1 + n(a))``, ``n(a)`` the familiarity of ``a`` here.
 
+    ``select(q, greedy=True)`` is the greedy action on ``q`` alone (the
+    bonus shapes training only); otherwise ``context`` (a
+    :class:`ibrl.core.PolicyContext`) is required, ConfigError without it.
+
     Parameters
     ----------
     beta:
@@ -65,10 +69,6 @@ class NoveltyBonus(_SeededPolicy):
         ``"score"`` (default): ``n(a)`` sums the similarity scores of ``a``'s
         neighbours (a long, close match counts more than a weak one);
         ``"count"``: their number.  See :func:`action_familiarity`.
-
-    ``select(q, greedy=True)`` is the greedy action on ``q`` alone (the
-    bonus shapes training only); otherwise ``context`` (a
-    :class:`ibrl.core.PolicyContext`) is required, ConfigError without it.
     """
 
     def __init__(self, beta: float = 0.5, epsilon: float = 0.1, familiarity: str = "score"):
