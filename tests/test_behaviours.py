@@ -8,8 +8,8 @@ import inspect
 import numpy as np
 import pytest
 
-import ibrl.agents.behaviours as behaviours_module
-from ibrl.agents.behaviours import Phototaxis, ReflexAvoidance
+import ibrl.envs.khepera.behaviours as behaviours_module
+from ibrl.envs.khepera.behaviours import Phototaxis, ReflexAvoidance
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Behaviour
 from ibrl.envs.khepera import ROBOT_RADIUS, KheperaLightEnv, RoomLayout, default_layout

@@ -13,11 +13,11 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.error import ResetNeeded
+from ibrl.core.errors import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import ibrl  # noqa: F401  (registers the ids)
-from ibrl.agents.highway_reflex import HighwayReflex
+from ibrl.envs.highway_reflex import HighwayReflex
 from ibrl.core.arbiter import Arbiter
 from ibrl.core.encoders import global_features_of, make_encoder
 from ibrl.core.errors import ConfigError

@@ -8,7 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.error import ResetNeeded
+from ibrl.core.errors import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import ibrl  # noqa: F401  (registers the ids)

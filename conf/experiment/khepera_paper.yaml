@@ -1,6 +1,7 @@
 # @package _global_
 # Ribeiro & Hemerly (1999): 10,000 training steps at P(random) = 0.1 with the reflex
-# on, then 100 greedy steps from each of the three evaluation starts.
+# on, then 100 greedy steps from each of the three evaluation starts (env=khepera brings the
+# reflex arbiter and the 100-step evaluation; this preset adds the paper's training settings).
 #
 # Choices the paper leaves open, measured on seeds 100-104 (docs/results/khepera/README.md):
 # * the reflex penalty is -0.25, not -1: at -1 the penalties of the reflex-heavy training
@@ -16,7 +17,6 @@
 defaults:
   - override /env: khepera
   - override /agent: wnnm
-  - override /arbiter: reflex
   - _self_
 experiment:
   name: khepera_paper
@@ -30,6 +30,4 @@ train:
   checkpoint_interval: 1000
 eval:
   greedy: true
-  max_steps: 100
   use_starts: true
-  reach_radius_mm: 150.0

@@ -7,7 +7,7 @@ builds one by registry name (``nsm``, ``wnnm``, ``kernel``, ``tabular_q``,
 
 from __future__ import annotations
 
-from ibrl.agents.baselines import RandomAgent, TabularQ, WindowQ
+from ibrl.agents.baselines import BehaviourAgent, RandomAgent, TabularQ, WindowQ
 from ibrl.agents.estimators import UniformMean, WeightedMean
 from ibrl.agents.instance import InstanceAgent
 from ibrl.agents.policies import EpsilonGreedy, Softmax
@@ -32,6 +32,6 @@ def make_agent(name: str, observation_space, action_space, seed: int | None = No
 
 __all__ = [
     "InstanceAgent", "TopKSelector", "top_k", "WeightedMean", "UniformMean", "WNNMUpdate", "NSMUpdate",
-    "QUpdate", "EpsilonGreedy", "Softmax", "TabularQ", "WindowQ", "RandomAgent",
+    "QUpdate", "EpsilonGreedy", "Softmax", "TabularQ", "WindowQ", "RandomAgent", "BehaviourAgent",
     "nsm_agent", "wnnm_agent", "kernel_agent", "make_agent", "make_update", "AGENTS",
 ]

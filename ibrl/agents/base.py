@@ -1,4 +1,4 @@
-"""What every agent shares: spaces, seeding, the executed-action check, train/eval switches."""
+"""What every agent shares: spaces, seeding, the executed-action check, train/eval switches, predict, save/load."""
 
 from __future__ import annotations
 
@@ -11,6 +11,30 @@ from ibrl.core.chain import check_action, check_reward
 from ibrl.core.encoders import make_encoder
 from ibrl.core.errors import ConfigError, InvalidInstanceError
 from ibrl.core.params import Params
+from ibrl.core.persistence import load_pickle, save_pickle
+
+#: The ``kind`` of an agent file (:meth:`BaseAgent.save`); the bytes are :mod:`ibrl.core.persistence`'s container.
+AGENT_KIND = "ibrl-agent"
+
+
+def save_agent(agent: Any, path) -> None:
+    """Write ``agent`` (any picklable agent) to ``path`` atomically, as an ``ibrl-agent`` file."""
+    import ibrl
+
+    save_pickle(path, agent, kind=AGENT_KIND, meta={"class": f"{type(agent).__module__}.{type(agent).__qualname__}",
+                                                  "ibrl_version": ibrl.__version__})
+
+
+def load_agent_file(path) -> Any:
+    """The agent saved at ``path`` by :func:`save_agent`.
+
+    Raises
+    ------
+    ChainFormatError
+        Naming the file, if it is missing, truncated, corrupted, or not an agent file.
+    """
+    agent, _meta = load_pickle(path, kind=AGENT_KIND)
+    return agent
 
 
 def n_actions_of(action_space: Any) -> int:
@@ -33,7 +57,9 @@ class BaseAgent(Params):
 
     ``greedy=True`` turns exploration off, ``learning=False`` turns
     updates off; :meth:`frozen_copy` returns an independent greedy,
-    non-learning copy for evaluation, leaving this agent untouched.
+    non-learning copy for evaluation, leaving this agent untouched;
+    :meth:`predict` asks such a copy for one action; :meth:`save` and
+    :meth:`load` write and read the whole agent (its memory included).
     """
 
     greedy: bool = False
@@ -64,3 +90,35 @@ class BaseAgent(Params):
         clone.greedy = True
         clone.learning = False
         return clone
+
+    def predict(self, obs: Any, info: dict | None = None) -> int:
+        """The greedy action at ``obs``, from a frozen copy: this agent's state does not change.
+
+        Inside an episode (after :meth:`begin_episode`) ``obs`` is taken as
+        the next observation after the agent's last proposal was executed
+        with reward 0, so a history-based agent matches it against its
+        current history; outside one it starts a fresh episode at ``obs``.
+        Each call copies the agent (O(memory size)): to roll a policy out,
+        use :func:`ibrl.evaluate`, or step one :meth:`frozen_copy`.
+
+        Raises
+        ------
+        ObservationError
+            If ``obs`` is not in the agent's observation space.
+        """
+        clone = self.frozen_copy()
+        if clone._proposed is None:
+            return int(clone.begin_episode(obs, info=info))
+        return int(clone.step(obs, 0.0, False, False, None, info=info))
+
+    def save(self, path) -> None:
+        """Write the agent to ``path`` atomically (an ``ibrl-agent`` file; only load files you trust: a pickle)."""
+        save_agent(self, path)
+
+    @classmethod
+    def load(cls, path):
+        """The agent saved at ``path``; raises ChainFormatError naming the file, TypeError if it is not a ``cls``."""
+        agent = load_agent_file(path)
+        if not isinstance(agent, cls):
+            raise TypeError(f"{path}: holds a {type(agent).__name__}, not a {cls.__name__}")
+        return agent

@@ -5,6 +5,7 @@
 * ``WindowQ``: tabular Q-learning keyed on the last ``k`` instances
   (action that led in, observation): a fixed-length history.
 * ``RandomAgent``: uniformly random actions.
+* ``BehaviourAgent``: a hand-coded behaviour chooses every action.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ class WindowQ(BaseAgent):
         self._proposed = self.policy.select(self._lookup(self._key), self.greedy)
         return self._proposed
 
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None) -> int:
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
         action = self._check_executed(executed_action)
         reward = self._check_reward(reward)
         self._window.append((action, self.encoder.encode(obs).tobytes()))
@@ -85,7 +87,6 @@ class WindowQ(BaseAgent):
             return int(np.argmax(q_next))
         self._proposed = self.policy.select(q_next, self.greedy)
         return self._proposed
-
 
     def learn_from_suppressed(self, action: int, reward: float) -> None:
         """Credit a proposal a reflex vetoed (see :meth:`InstanceAgent.learn_from_suppressed`)."""
@@ -120,9 +121,49 @@ class RandomAgent(BaseAgent):
         self._proposed = int(self._rng.integers(self.n_actions))
         return self._proposed
 
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None) -> int:
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
         self._check_executed(executed_action)
         self._check_reward(reward)
         self.encoder.encode(obs)
         self._proposed = int(self._rng.integers(self.n_actions))
         return self._proposed
+
+
+class BehaviourAgent(BaseAgent):
+    """A hand-coded agent: a :class:`~ibrl.core.protocols.Behaviour` chooses every action.
+
+    The behaviour reads the env's ``info`` (the Khepera's raw sensors, say),
+    which every agent receives through ``begin_episode``/``step``.  When the
+    behaviour abstains the agent plays ``fallback_action``.  It does not learn.
+
+    Raises
+    ------
+    ConfigError
+        If ``fallback_action`` is not an action of ``action_space``.
+    """
+
+    def __init__(self, observation_space: Any, action_space: Any, behaviour: Any, fallback_action: int = 0,
+                 seed: int | None = None):
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.behaviour = behaviour
+        self.fallback_action = fallback_action
+        self.seed = seed
+        self._setup(observation_space, action_space, seed)
+        if not 0 <= int(fallback_action) < self.n_actions:
+            raise ConfigError(f"fallback_action {fallback_action} is outside 0..{self.n_actions - 1}")
+
+    def _act(self, obs: Any, info: dict | None) -> int:
+        action = self.behaviour.propose(obs, info or {})
+        self._proposed = int(self.fallback_action if action is None else action)
+        return self._proposed
+
+    def begin_episode(self, obs: Any, info: dict | None = None) -> int:
+        return self._act(obs, info)
+
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
+        self._check_executed(executed_action)
+        self._check_reward(reward)
+        return self._act(obs, info)

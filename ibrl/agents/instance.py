@@ -102,7 +102,8 @@ class InstanceAgent(BaseAgent):
         self._proposed = self.policy.select(q, self.greedy)
         return self._proposed
 
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None) -> int:
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
         """Record the transition caused by ``executed_action`` and return the next action."""
         action = self._check_executed(executed_action)
         reward = self._check_reward(reward)

@@ -9,6 +9,7 @@ executed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -35,6 +36,14 @@ class Arbiter:
     layers:
         :class:`~ibrl.core.Behaviour` objects, from the highest priority
         down (empty: the learner always acts).  Each needs a ``name``.
+    reflex_penalty:
+        The learner's reward on a step a layer took over, instead of the
+        env's (the paper's strong negative reinforcement); ``None`` keeps
+        the env's reward.
+    penalise_proposal:
+        Also move the learner's vetoed proposal towards ``reflex_penalty``
+        (``agent.learn_from_suppressed``) when the layer executed a
+        different action; needs a ``reflex_penalty``.  Off in the paper.
 
     Attributes
     ----------
@@ -47,11 +56,18 @@ class Arbiter:
     ConfigError
         If a layer's ``name`` is missing, not a string or empty; if two
         layers share a name; or if a layer is named ``"learner"``
-        (:data:`LEARNER`, reserved for the bottom layer).
+        (:data:`LEARNER`, reserved for the bottom layer); if
+        ``reflex_penalty`` is not a finite number or ``None``.
     """
 
-    def __init__(self, layers: Sequence[Any] = ()):
+    def __init__(self, layers: Sequence[Any] = (), reflex_penalty: float | None = None,
+                 penalise_proposal: bool = False):
         self.layers = list(layers)
+        self.reflex_penalty = reflex_penalty
+        self.penalise_proposal = penalise_proposal
+        if reflex_penalty is not None and (isinstance(reflex_penalty, bool) or not isinstance(
+                reflex_penalty, (int, float)) or not math.isfinite(reflex_penalty)):
+            raise ConfigError(f"reflex_penalty must be a finite number or None, got {reflex_penalty!r}")
         names = [getattr(b, "name", None) for b in self.layers]
         if any(not isinstance(n, str) or not n for n in names):
             raise ConfigError(f"every arbiter layer needs a non-empty string name, got {names}")
@@ -86,6 +102,12 @@ class Arbiter:
                 return Decision(int(action), layer.name, True)
         self.activations[LEARNER] += 1
         return Decision(int(proposal), LEARNER, False)
+
+    def learner_reward(self, decision: Decision, reward: float) -> float:
+        """The reward the learner records for ``decision``: ``reflex_penalty`` if a layer acted (and one is set)."""
+        if decision.overridden and self.reflex_penalty is not None:
+            return float(self.reflex_penalty)
+        return reward
 
     def reset_counts(self) -> None:
         """Set every activation count back to 0."""

@@ -75,3 +75,15 @@ class ConfigError(IbrlError, ValueError):
     which agents call at construction), and by the ``ibrl`` command (e.g.
     an override other than ``train.*``/``output.*`` on ``resume=``).
     """
+
+
+class InvalidActionError(IbrlError, ValueError):
+    """An env's ``step`` was given something that is not one of its actions.
+
+    Raised by every ibrl env (Khepera, ``.POMDP``, highway); the message
+    names the value and the actions the env has.
+    """
+
+
+class ResetNeeded(IbrlError, RuntimeError):
+    """An env's ``step`` was called before ``reset`` (or after the episode ended, where the env says so)."""

@@ -287,20 +287,22 @@ class Behaviour(Protocol):
 class Agent(Protocol):
     """What the experiment loop drives (gymnasium style).
 
-    ``begin_episode(obs, info)`` starts an episode and returns the first
-    action; ``step(obs, reward, terminated, truncated, executed_action)``
-    records the transition caused by ``executed_action`` (the action the
-    environment actually received, which an arbiter may have substituted;
-    ``None`` means the agent's own proposal) and returns the next action
-    (ignored after the episode ended).  ``greedy`` switches exploration off;
-    ``learning`` switches updates off.
+    ``begin_episode(obs, info=None)`` starts an episode and returns the
+    first action; ``step(obs, reward, terminated, truncated,
+    executed_action=None, info=None)`` records the transition caused by
+    ``executed_action`` (the action the environment actually received,
+    which an arbiter may have substituted; ``None`` means the agent's own
+    proposal) and returns the next action (ignored after the episode ended).
+    The loop passes every agent the env's ``info`` dict by keyword (hand-coded
+    behaviours read raw sensors there; learners may ignore it).  ``greedy``
+    switches exploration off; ``learning`` switches updates off.
     """
 
     greedy: bool
     learning: bool
 
     def begin_episode(self, obs: Any, info: dict | None = None) -> int:
-        """Start an episode at observation ``obs`` (from ``env.reset``); returns the first action.
+        """Start an episode at observation ``obs`` and ``info`` (from ``env.reset``); returns the first action.
 
         Raises
         ------
@@ -316,6 +318,7 @@ class Agent(Protocol):
         terminated: bool,
         truncated: bool,
         executed_action: int | None = None,
+        info: dict | None = None,
     ) -> int:
         """Record one transition (the values ``env.step`` returned) and return the next action.
 
@@ -326,6 +329,8 @@ class Agent(Protocol):
         executed_action:
             The action the env received, if not the agent's last proposal
             (``None``: the proposal).
+        info:
+            The ``info`` dict ``env.step`` returned (``None``: none).
 
         Returns
         -------

@@ -48,7 +48,7 @@ With the defaults ``(3.0, 6.0)``: 0 = imminent (contact within 3 s, i.e.
 within three decisions), 1 = near (3 to 6 s), 2 = far or none within
 ``ttc_horizon``.  (Imminent at 3 s rather than 2 s because a SLOWER takes
 about a second to bite: over 20 seeds x 40 random steps, the
-:class:`~ibrl.agents.highway_reflex.HighwayReflex` layer cut collisions from
+:class:`~ibrl.envs.highway_reflex.HighwayReflex` layer cut collisions from
 46 to 37 with ``(3, 6)`` and only to 41 with ``(2, 5)``.)  A missing lane
 reads 0 (highway's padding), so "bucket 0" also means "you cannot go there".
 
@@ -106,10 +106,9 @@ from typing import Any, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 
 from ibrl.core.encoders import mark_global_features
-from ibrl.core.errors import ConfigError, IbrlError
+from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded
 
 __all__ = [
     "DiscreteHighwayEnv", "InvalidActionError", "ACTION_NAMES",
@@ -121,10 +120,6 @@ ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
 
 #: feature positions in the observation
 LANE, SPEED, TTC_LEFT, TTC_EGO, TTC_RIGHT = range(5)
-
-
-class InvalidActionError(IbrlError, ValueError):
-    """``step`` was given something that is not one of the five meta-actions."""
 
 
 def _action_index(action: Any) -> int:

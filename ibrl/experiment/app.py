@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ibrl.core.errors import ConfigError
 from ibrl.experiment import checkpoint as ckpt
-from ibrl.experiment.loop import Run
+from ibrl.experiment.run import Run
 from ibrl.experiment.plugins import register_plugin_nodes
 from ibrl.experiment.schema import Config, register_configs
 

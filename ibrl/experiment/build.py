@@ -17,7 +17,7 @@ import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from ibrl.agents.base import BaseAgent
+from ibrl.agents.baselines import BehaviourAgent  # noqa: F401  (its old import path)
 from ibrl.core.arbiter import Arbiter
 from ibrl.core.errors import ConfigError
 
@@ -48,43 +48,6 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
     return gymnasium.make(spec, max_episode_steps=int(max_episode_steps), **kwargs)
 
 
-class BehaviourAgent(BaseAgent):
-    """A hand-coded agent: a :class:`~ibrl.core.protocols.Behaviour` chooses every action.
-
-    The behaviour reads the env's ``info`` (the Khepera's raw sensors), so
-    this agent sets ``uses_info`` and the run loop passes ``info`` to
-    :meth:`step`.  When the behaviour abstains the agent plays
-    ``fallback_action``.  It does not learn.
-    """
-
-    uses_info = True
-
-    def __init__(self, observation_space: Any, action_space: Any, behaviour: Any, fallback_action: int = 0,
-                 seed: int | None = None):
-        self.observation_space = observation_space
-        self.action_space = action_space
-        self.behaviour = behaviour
-        self.fallback_action = fallback_action
-        self.seed = seed
-        self._setup(observation_space, action_space, seed)
-        if not 0 <= int(fallback_action) < self.n_actions:
-            raise ConfigError(f"fallback_action {fallback_action} is outside 0..{self.n_actions - 1}")
-
-    def _act(self, obs: Any, info: dict | None) -> int:
-        action = self.behaviour.propose(obs, info or {})
-        self._proposed = int(self.fallback_action if action is None else action)
-        return self._proposed
-
-    def begin_episode(self, obs: Any, info: dict | None = None) -> int:
-        return self._act(obs, info)
-
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
-             info: dict | None = None) -> int:
-        self._check_executed(executed_action)
-        self._check_reward(reward)
-        return self._act(obs, info)
-
-
 def build_env(env_cfg: DictConfig) -> gymnasium.Env:
     """The env described by ``env_cfg`` (a node with ``_target_``)."""
     env = instantiate(env_cfg, _convert_="all")
@@ -105,9 +68,10 @@ def build_agent(agent_cfg: DictConfig, env: gymnasium.Env, seed: int | None) -> 
 
 
 def build_arbiter(arbiter_cfg: DictConfig) -> Arbiter:
-    """An :class:`~ibrl.core.Arbiter` whose layers are the config's ``layers``, in order."""
+    """An :class:`~ibrl.core.Arbiter`: the config's ``layers`` in order, its ``reflex_penalty`` and ``penalise_proposal``."""
     layers = [instantiate(node, _convert_="all") for node in (arbiter_cfg.get("layers") or {}).values()]
-    return Arbiter(layers)
+    return Arbiter(layers, reflex_penalty=arbiter_cfg.get("reflex_penalty"),
+                   penalise_proposal=bool(arbiter_cfg.get("penalise_proposal", False)))
 
 
 def to_builtin(value: Any) -> Any:

@@ -11,7 +11,7 @@ stopped:
   ``env`` is ``None`` and ``env_rng_state`` holds its generator's state: the
   run then resumes at a fresh episode (documented, not bit-exact);
 * ``arbiter``: the layers and their activation counts;
-* ``state``: the :class:`~ibrl.experiment.loop.RunState` (step and
+* ``state``: the :class:`~ibrl.experiment.training.RunState` (step and
   episode counters, the episode in progress, the log rows written so far,
   accumulated wall time).
 

@@ -154,9 +154,9 @@ class RandomAgentConf:
 
 @dataclass
 class PhototaxisConf:
-    """The Phototaxis behaviour (ibrl.agents.behaviours) as a layer or as an agent's driver."""
+    """The Khepera's Phototaxis behaviour (ibrl.envs.khepera.behaviours) as a layer or as an agent's driver."""
 
-    _target_: str = "ibrl.agents.behaviours.Phototaxis"
+    _target_: str = "ibrl.envs.khepera.Phototaxis"
     name: str = "phototaxis"
     front_sensors: List[int] = field(default_factory=lambda: [2, 3])
     left_sensors: List[int] = field(default_factory=lambda: [0, 1, 7])
@@ -171,7 +171,7 @@ class PhototaxisConf:
 class BehaviourAgentConf:
     """A hand-coded agent: a behaviour drives the actions, ``fallback_action`` when it abstains."""
 
-    _target_: str = "ibrl.experiment.build.BehaviourAgent"
+    _target_: str = "ibrl.agents.BehaviourAgent"
     behaviour: PhototaxisConf = field(default_factory=PhototaxisConf)
     fallback_action: int = 0
 
@@ -181,7 +181,7 @@ class BehaviourAgentConf:
 
 @dataclass
 class ReflexAvoidanceConf:
-    _target_: str = "ibrl.agents.behaviours.ReflexAvoidance"
+    _target_: str = "ibrl.envs.khepera.ReflexAvoidance"
     # one number for all front sensors, or one per sensor
     threshold: Any = field(default_factory=lambda: [450.0, 60.0, 60.0, 450.0])
     front_sensors: List[int] = field(default_factory=lambda: [1, 2, 3, 4])
@@ -289,7 +289,7 @@ class HighwayEnvConf:
 
 @dataclass
 class HighwayReflexConf:
-    _target_: str = "ibrl.agents.highway_reflex.HighwayReflex"
+    _target_: str = "ibrl.envs.highway_reflex.HighwayReflex"
     name: str = "reflex"
     imminent_bucket: int = 0
     prefer: str = "slower"  # slower | lane_change
@@ -321,7 +321,8 @@ class EvalConf:
     max_steps: Optional[int] = None  # cap per evaluation episode; None: the env's horizon
     use_starts: bool = True  # one episode per env.unwrapped.evaluation_starts, if any
     seed_offset: int = 1_000_000  # evaluation episode k resets with seed + seed_offset + k
-    reach_radius_mm: float = 150.0  # Khepera: a start "reaches" the light within this radius
+    # options of the env's own figures hook, e.g. the Khepera's reach_radius_mm (a start "reaches" the light)
+    figures: Dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -345,7 +346,7 @@ class Config:
     policy: Any = None
     arbiter: ArbiterConf = field(default_factory=ArbiterConf)
     experiment: ExperimentConf = field(default_factory=ExperimentConf)
-    seed: int = 0
+    seed: Optional[int] = 0  # null: draw one (recorded in config.yaml, metrics.json and the log)
     train: TrainConf = field(default_factory=TrainConf)
     eval: EvalConf = field(default_factory=EvalConf)
     output: OutputConf = field(default_factory=OutputConf)

@@ -56,7 +56,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ibrl.core.encoders import mark_global_features
-from ibrl.core.errors import ConfigError
+from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded
 from ibrl.envs.khepera.layout import (
     FORWARD_STEP,
     ORIENTATION_VECTORS,
@@ -181,7 +181,7 @@ class KheperaLightEnv(gymnasium.Env):
     def step(self, action):
         a = _action_index(action)
         if not self._ready:
-            raise RuntimeError("KheperaLightEnv.step() called before reset()")
+            raise ResetNeeded("KheperaLightEnv.step() called before reset()")
         collided = False
         if a == FORWARD:
             dx, dy = ORIENTATION_VECTORS[self._orientation] * FORWARD_STEP
@@ -312,7 +312,7 @@ def _action_index(action: Any) -> int:
         if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
             a = int(action)
     if a is None or not 0 <= a <= 2:
-        raise ValueError(f"invalid action {action!r}: KheperaLight's action space is Discrete(3) (0 forward, 1 turn right, 2 turn left)")
+        raise InvalidActionError(f"invalid action {action!r}: KheperaLight's action space is Discrete(3) (0 forward, 1 turn right, 2 turn left)")
     return a
 
 

@@ -45,18 +45,13 @@ from typing import Any, Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded
 
 from ibrl.core.encoders import mark_global_features
-from ibrl.core.errors import ConfigError, IbrlError, UnknownNameError
+from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded, UnknownNameError
 from ibrl.envs.pomdp.model import POMDPModel, POMDPModelError
 from ibrl.envs.pomdp.parser import load_pomdp, parse_pomdp
 
 __all__ = ["POMDPEnv", "ProblemSpec", "PROBLEMS", "load_problem", "InvalidActionError"]
-
-
-class InvalidActionError(IbrlError, ValueError):
-    """``step`` was given something that is not an action of the env."""
 
 
 # ---------------------------------------------------------------------------

@@ -1,15 +1,14 @@
 """A reflex layer for the highway: brake or swerve when a collision is imminent in the ego lane.
 
-It reads only what ``ibrl/Highway-v0`` puts in ``info`` (so it imports
-nothing from :mod:`ibrl.envs`):
+It reads what ``ibrl/Highway-v0`` (:mod:`ibrl.envs.highway`) puts in ``info``:
 
 - ``info["ttc"]``: three time-to-collision buckets, for the lane on the left,
   the ego's lane and the lane on the right (0 = imminent, higher = later;
   a lane that does not exist reads 0);
 - ``info["lane"]`` (optional): the ego's lane index, 0 = leftmost.
 
-The action codes are highway-env's ``DiscreteMetaAction`` ones (0 LANE_LEFT,
-1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER), as constructor defaults.
+The action codes are the env's (highway-env's ``DiscreteMetaAction`` ones:
+0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER), as constructor defaults.
 
 Constructor arguments are stored unchanged (scikit-learn style) so Hydra can
 build the layer from ``_target_`` and ``get_params`` can list them.
@@ -20,13 +19,15 @@ from __future__ import annotations
 from typing import Any
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.params import Params
+from ibrl.envs.highway import LANE_LEFT, LANE_RIGHT, SLOWER
 
 __all__ = ["HighwayReflex"]
 
 _PREFER = ("slower", "lane_change")
 
 
-class HighwayReflex:
+class HighwayReflex(Params):
     """Fires when the ego lane's ttc bucket is ``<= imminent_bucket``; abstains otherwise.
 
     When it fires it proposes, by ``prefer``:
@@ -42,11 +43,6 @@ class HighwayReflex:
     times it fired (reset it with ``reset_counts``).
     """
 
-    _param_names = (
-        "name", "imminent_bucket", "prefer", "safe_bucket", "lanes_count",
-        "left_action", "right_action", "slower_action",
-    )
-
     def __init__(
         self,
         name: str = "reflex",
@@ -54,9 +50,9 @@ class HighwayReflex:
         prefer: str = "slower",
         safe_bucket: int = 2,
         lanes_count: int | None = None,
-        left_action: int = 0,
-        right_action: int = 2,
-        slower_action: int = 4,
+        left_action: int = LANE_LEFT,
+        right_action: int = LANE_RIGHT,
+        slower_action: int = SLOWER,
     ):
         self.name = name
         self.imminent_bucket = imminent_bucket
@@ -69,13 +65,6 @@ class HighwayReflex:
         if prefer not in _PREFER:
             raise ConfigError(f"prefer must be one of {_PREFER}, got {prefer!r}")
         self.activations = 0
-
-    def get_params(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self._param_names}
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
 
     def reset_counts(self) -> None:
         self.activations = 0

@@ -1,11 +1,12 @@
-"""Hand-written behaviours for the subsumption arbiter (DESIGN §3).
+"""The Khepera's hand-written behaviours for the subsumption arbiter: reflex avoidance and phototaxis.
 
 A behaviour has a ``name`` and ``propose(obs, info) -> int | None`` (``None``
-= abstain).  These two read only the raw Khepera readings the environment
-puts in ``info`` -- ``info["proximity"]`` (8 IR proximities, 0..1023, higher
-= nearer) and ``info["light"]`` (8 ambient light readings, inverted: ~500
-dark, ~50 bright) -- so they import nothing from :mod:`ibrl.envs`.  Sensor
-indices follow the Khepera::
+= abstain).  These two read the raw Khepera readings the environment puts in
+``info`` -- ``info["proximity"]`` (8 IR proximities, 0..1023, higher =
+nearer) and ``info["light"]`` (8 ambient light readings, inverted: ~500
+dark, ~50 bright); their defaults are the env's sensor indices and action
+codes (:data:`~ibrl.envs.khepera.FORWARD`, ...).  Sensor indices follow the
+Khepera::
 
     0 +90 (left)  1 +45  2 +10  3 -10  4 -45  5 -90 (right)  6 back-right  7 back-left
 
@@ -18,6 +19,8 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.params import Params
+from ibrl.envs.khepera.env import FORWARD, TURN_LEFT, TURN_RIGHT
 
 
 def _reading(info: dict, key: str, n: int) -> list[float] | None:
@@ -30,20 +33,7 @@ def _reading(info: dict, key: str, n: int) -> list[float] | None:
     return values
 
 
-class _Params:
-    """``get_params()`` returns the constructor arguments, as scikit-learn does."""
-
-    _param_names: tuple[str, ...] = ()
-
-    def get_params(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self._param_names}
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
-
-
-class ReflexAvoidance(_Params):
+class ReflexAvoidance(Params):
     """Turn away when the next forward step would hit a wall or a box.
 
     Fires when a front sensor reaches its ``threshold`` (one number for all
@@ -63,19 +53,6 @@ class ReflexAvoidance(_Params):
     Turning in place never collides: the base is round.
     """
 
-    _param_names = (
-        "threshold",
-        "front_sensors",
-        "left_sensors",
-        "right_sensors",
-        "side_threshold",
-        "side_sensors",
-        "forward_action",
-        "right_action",
-        "left_action",
-        "name",
-    )
-
     def __init__(
         self,
         threshold: float | Sequence[float] = (450.0, 60.0, 60.0, 450.0),
@@ -84,9 +61,9 @@ class ReflexAvoidance(_Params):
         right_sensors: Sequence[int] = (3, 4, 5),
         side_threshold: float | None = 900.0,
         side_sensors: Sequence[int] = (0, 5),
-        forward_action: int = 0,
-        right_action: int = 1,
-        left_action: int = 2,
+        forward_action: int = FORWARD,
+        right_action: int = TURN_RIGHT,
+        left_action: int = TURN_LEFT,
         name: str = "reflex",
     ):
         self.threshold = threshold
@@ -128,7 +105,7 @@ class ReflexAvoidance(_Params):
         return self.right_action if left > right else self.left_action
 
 
-class Phototaxis(_Params):
+class Phototaxis(Params):
     """A hand-coded light follower (an engineered baseline).
 
     Reads ``info["light"]`` (inverted: lower = brighter).  Goes forward when
@@ -143,18 +120,6 @@ class Phototaxis(_Params):
     :class:`ReflexAvoidance` above it in the arbiter.
     """
 
-    _param_names = (
-        "name",
-        "front_sensors",
-        "left_sensors",
-        "tolerance",
-        "dark_level",
-        "max_turns",
-        "forward_action",
-        "right_action",
-        "left_action",
-    )
-
     def __init__(
         self,
         name: str = "phototaxis",
@@ -163,9 +128,9 @@ class Phototaxis(_Params):
         tolerance: float = 1.0,
         dark_level: float = 499.0,
         max_turns: int | None = 3,
-        forward_action: int = 0,
-        right_action: int = 1,
-        left_action: int = 2,
+        forward_action: int = FORWARD,
+        right_action: int = TURN_RIGHT,
+        left_action: int = TURN_LEFT,
     ):
         self.name = name
         self.front_sensors = front_sensors

@@ -1,0 +1,145 @@
+"""Greedy evaluation of a frozen copy of an agent: :func:`evaluate` returns the episodes and their figures.
+
+Evaluation never changes the agent, the arbiter or the training env: it
+plays a non-learning copy (:func:`frozen`) with a copy of the arbiter on
+its own env, resetting episode ``k`` with seed ``seed + k``.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from ibrl.core.arbiter import Arbiter
+from ibrl.core.evaluation import EvalEpisode, env_figures_for, generic_figures
+from ibrl.experiment.episode import play_step
+
+#: ``starts=True``: one episode per ``env.unwrapped.evaluation_starts`` when the env has them.
+USE_ENV_STARTS = True
+
+
+@dataclass
+class Evaluation:
+    """What :func:`evaluate` returns: the episodes as they happened and their figures (str -> number)."""
+
+    episodes: list[EvalEpisode]
+    figures: dict[str, float]
+    final: bool = False  # the evaluation at the end of a training run
+
+    @property
+    def return_mean(self) -> float:
+        return float(self.figures["eval_return_mean"])
+
+
+@dataclass
+class EvalSettings:
+    """How a training run evaluates (the config's ``eval.*``): see :func:`evaluate` for each."""
+
+    episodes: int = 10
+    greedy: bool = True
+    max_steps: int | None = None
+    use_starts: bool = True
+    seed_offset: int = 1_000_000  # evaluation episode k of a run with seed s resets with s + seed_offset + k
+    figures: dict = field(default_factory=dict)  # options of the env's figures hook
+
+
+def frozen(agent: Any, greedy: bool = True) -> Any:
+    """A non-learning copy of ``agent`` (greedy unless asked otherwise); ``agent`` is untouched."""
+    clone = agent.frozen_copy() if hasattr(agent, "frozen_copy") else copy.deepcopy(agent)
+    clone.learning = False
+    clone.greedy = bool(greedy)
+    return clone
+
+
+def _keep(info: dict, keys) -> dict:
+    if keys is None:
+        return dict(info)
+    return {k: info[k] for k in keys if k in info}
+
+
+def evaluation_starts(env: Any, starts: bool | Sequence[Any] | None) -> list:
+    """The starts to evaluate from: the env's own (``True``), none (``False``/``None``) or the given ones."""
+    if starts is True:
+        return list(getattr(env.unwrapped, "evaluation_starts", None) or [])
+    if not starts:
+        return []
+    return list(starts)
+
+
+def evaluate(agent: Any, env: Any, episodes: int = 10, *, arbiter: Arbiter | None = None, seed: int = 0,
+             max_steps: int | None = None, starts: bool | Sequence[Any] | None = USE_ENV_STARTS,
+             greedy: bool = True, figure_options: dict | None = None) -> Evaluation:
+    """Play ``episodes`` episodes of a frozen copy of ``agent`` on ``env`` and compute their figures.
+
+    Parameters
+    ----------
+    agent:
+        Any ibrl agent; it is copied (:func:`frozen`) and never changed.
+    env:
+        A gymnasium env; episode ``k`` resets with ``seed=seed + k``.
+    episodes:
+        How many episodes; ignored when there are ``starts`` (one episode each).
+    arbiter:
+        Layers above the agent (copied; ``None``: the agent alone).
+    max_steps:
+        Cap per episode (``None``: the env's own horizon).
+    starts:
+        ``True`` (default): one episode from each of ``env.unwrapped.evaluation_starts``
+        if the env has them (passed as ``reset(options={"start": ...})``);
+        ``False``: none; or a sequence of starts.
+    greedy:
+        Evaluate without exploration (default).
+    figure_options:
+        Keyword options for the env's registered figures hook
+        (:func:`ibrl.core.evaluation.env_figures_for`), e.g. Khepera's
+        ``reach_radius_mm``.
+
+    Returns
+    -------
+    Evaluation
+        ``episodes`` (:class:`~ibrl.core.evaluation.EvalEpisode` records) and
+        ``figures``: the generic ones (``eval_return_mean``, ...) and the env's.
+
+    Raises
+    ------
+    RunError
+        If the env raises or returns a reward that is not finite.
+    """
+    player = frozen(agent, greedy)
+    arbiter = Arbiter() if arbiter is None else copy.deepcopy(arbiter)
+    start_list = evaluation_starts(env, starts)
+    n_episodes = len(start_list) if start_list else int(episodes)
+    hook = env_figures_for(env, **(figure_options or {}))
+    keep = None if hook is None else hook.info_keys
+    records = []
+    for k in range(n_episodes):
+        start = start_list[k] if start_list else None
+        options = {"start": start} if start is not None else None
+        obs, info = env.reset(seed=int(seed) + k, options=options)
+        ep = EvalEpisode(start=start)
+        ep.infos.append(_keep(info, keep))
+        proposal = player.begin_episode(obs, info=info)
+        while max_steps is None or ep.length < max_steps:
+            t = play_step(player, env, arbiter, obs, info, proposal, f"evaluation episode {k}, step {ep.length}")
+            ep.actions.append(t.decision.action)
+            ep.rewards.append(t.reward)
+            ep.layers.append(t.decision.layer)
+            ep.infos.append(_keep(t.info, keep))
+            ep.collisions += bool(t.info.get("collision", False))
+            obs, info, proposal = t.obs, t.info, t.proposal
+            if t.done:
+                break
+        records.append(ep)
+    figures = generic_figures(records)
+    if hook is not None and records:
+        figures.update(hook.figures(env, records))
+    return Evaluation(records, figures)
+
+
+def plot_env_figures(env: Any, evaluation: Evaluation, out_dir, title: str, figure_options: dict | None = None):
+    """Let the env's figures hook draw its plots of ``evaluation`` into ``out_dir`` (nothing without a hook)."""
+    hook = env_figures_for(env, **(figure_options or {}))
+    if hook is None or not evaluation.episodes:
+        return []
+    return hook.plots(env, evaluation.episodes, out_dir, title)

@@ -1,0 +1,304 @@
+"""The training loop: the one loop behind ``ibrl.train`` and the ``ibrl`` command.
+
+Acme-style, the loop only steps the agent and evaluates it; everything it
+writes (logs, checkpoints, figures, progress) is a callback
+(:mod:`ibrl.experiment.callbacks`).  One iteration::
+
+    stop flag set? -> Interrupted;  at pause_at? -> pause
+    t = play_step(agent, env, arbiter, ...)          # ibrl.experiment.episode
+    episode ended?    -> callbacks.on_episode_end(loop, row)
+    every eval_interval steps -> evaluate a frozen copy on eval_env -> callbacks.on_evaluation(loop, evaluation)
+    callbacks.on_step(loop)                           # progress, logs, periodic checkpoints
+
+When training stops (``steps`` reached, a callback returned ``False``, a
+pause, a signal, an error) ``callbacks.on_train_end(loop)`` runs with
+``loop.outcome`` saying why; the state is then still resumable (an episode
+cut by the step budget is still open).  A completed or early-stopped run
+then closes the cut episode, runs the final evaluation
+(``on_evaluation`` with ``evaluation.final``) and sets ``loop.metrics``
+before it, so callbacks can write them.  Evaluation never changes training
+(a frozen copy on its own env, reset with its own seeds).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from ibrl.core.arbiter import Arbiter
+from ibrl.experiment.callbacks import CallbackList
+from ibrl.experiment.episode import play_step
+from ibrl.experiment.errors import Interrupted
+from ibrl.experiment.evaluation import EvalSettings, Evaluation, evaluate
+from ibrl.experiment.figures import steps_to_criterion
+from ibrl.experiment.signals import StopFlag
+
+log = logging.getLogger("ibrl.experiment.loop")
+
+#: metrics that measure the machine, not the run (left out when comparing runs)
+TIMING_KEYS = ("wall_seconds", "steps_per_second")
+
+#: ``loop.outcome`` values: after a completed or early-stopped run the final evaluation follows.
+COMPLETED, STOPPED_EARLY, PAUSED, INTERRUPTED, ABORTED, FAILED = (
+    "completed", "stopped_early", "paused", "interrupted", "aborted", "failed")
+
+
+@dataclass
+class RunState:
+    """Everything about the loop that is not the agent, the env or the arbiter (checkpointed with them)."""
+
+    step: int = 0
+    episode: int = 0  # completed training episodes
+    in_episode: bool = False
+    env_seeded: bool = False
+    obs: Any = None
+    info: dict = field(default_factory=dict)
+    proposal: int | None = None
+    ep_return: float = 0.0
+    ep_learner_return: float = 0.0
+    ep_length: int = 0
+    ep_reflex: int = 0
+    ep_collisions: int = 0
+    reflex_activations: int = 0
+    collisions: int = 0
+    episode_rows: list = field(default_factory=list)
+    eval_rows: list = field(default_factory=list)
+    wall_seconds: float = 0.0
+    invocations: int = 0
+
+
+class TrainingLoop:
+    """Train ``agent`` on ``env`` for ``steps`` steps (see the module docstring for one iteration).
+
+    Parameters
+    ----------
+    agent, env, steps:
+        Any ibrl agent, a gymnasium env with a ``Discrete`` action space, the step budget.
+    arbiter:
+        Layers above the agent (``None``: the agent alone).
+    eval_env:
+        Where evaluations run (``None``: no evaluation at all).
+    eval_interval:
+        Evaluate every this many steps (0: only the final evaluation).
+    eval_episodes:
+        Episodes of a periodic evaluation (``None``: ``evaluation.episodes``).
+    evaluation:
+        :class:`~ibrl.experiment.evaluation.EvalSettings` of every evaluation.
+    callbacks:
+        :class:`~ibrl.experiment.callbacks.Callback` objects, called in order.
+    seed:
+        The run's seed: the training env's first reset and its action space,
+        and (plus ``evaluation.seed_offset``) the evaluation resets.
+    state:
+        A :class:`RunState` to continue (a resumed run); ``None``: a fresh run.
+    pause_at:
+        Stop at this step, resumable (the command's ``train.stop_at``).
+    handle_signals:
+        Catch SIGINT/SIGTERM and stop at the next step boundary (raising
+        :class:`~ibrl.experiment.errors.Interrupted` after ``on_train_end``).
+    """
+
+    def __init__(self, agent: Any, env: Any, steps: int, *, arbiter: Arbiter | None = None, eval_env: Any = None,
+                 eval_interval: int = 0, eval_episodes: int | None = None, evaluation: EvalSettings | None = None,
+                 callbacks: Sequence[Any] = (), seed: int = 0, state: RunState | None = None,
+                 pause_at: int | None = None, handle_signals: bool = True):
+        self.agent = agent
+        self.env = env
+        self.steps = int(steps)
+        self.arbiter = Arbiter() if arbiter is None else arbiter
+        self.eval_env = eval_env
+        self.eval_interval = int(eval_interval or 0)
+        self.eval_episodes = eval_episodes
+        self.evaluation = EvalSettings() if evaluation is None else evaluation
+        self.callbacks = CallbackList(callbacks)
+        self.seed = int(seed)
+        self.fresh = state is None
+        self.state = RunState() if state is None else state
+        self.pause_at = pause_at
+        self.handle_signals = handle_signals
+        self.outcome: str | None = None
+        self.error: BaseException | None = None
+        self.metrics: dict | None = None
+        self.last_evaluation: Evaluation | None = None
+        self._stop = StopFlag()
+        self._clock = time.perf_counter()
+        self._steps_at_clock = self.state.step
+        if self.fresh:
+            self.env.action_space.seed(self.seed)
+
+    # ------------------------------------------------------------ time
+    def sync_clock(self) -> None:
+        """Add the time since the last sync to ``state.wall_seconds`` (before a checkpoint saves it)."""
+        now = time.perf_counter()
+        self.state.wall_seconds += now - self._clock
+        self._clock, self._steps_at_clock = now, self.state.step
+
+    def recent_steps_per_second(self) -> float:
+        return (self.state.step - self._steps_at_clock) / max(time.perf_counter() - self._clock, 1e-9)
+
+    # --------------------------------------------------------- episodes
+    def _begin_episode(self) -> None:
+        s = self.state
+        s.obs, s.info = self.env.reset(seed=None if s.env_seeded else self.seed)
+        s.env_seeded = True
+        s.proposal = self.agent.begin_episode(s.obs, info=s.info)
+        s.in_episode = True
+        s.ep_return = s.ep_learner_return = 0.0
+        s.ep_length = s.ep_reflex = s.ep_collisions = 0
+
+    def _end_episode(self, complete: bool) -> dict:
+        s = self.state
+        row = {
+            "step": s.step, "episode": s.episode, "return": s.ep_return, "length": s.ep_length,
+            "learner_return": s.ep_learner_return, "reflex_activations": s.ep_reflex,
+            "collisions": s.ep_collisions, "complete": int(complete),
+        }
+        s.episode_rows.append(row)
+        if complete:
+            s.episode += 1
+        s.in_episode = False
+        return row
+
+    def _train_step(self) -> bool:
+        """One step; ``False`` when a callback asked to stop at the end of an episode."""
+        s = self.state
+        if not s.in_episode:
+            self._begin_episode()
+        t = play_step(self.agent, self.env, self.arbiter, s.obs, s.info, s.proposal,
+                      f"training step {s.step} (episode {s.episode})")
+        s.proposal = t.proposal
+        s.step += 1
+        s.ep_length += 1
+        s.ep_return += t.reward
+        s.ep_learner_return += t.learner_reward
+        if t.decision.overridden:
+            s.ep_reflex += 1
+            s.reflex_activations += 1
+        if t.info.get("collision", False):
+            s.ep_collisions += 1
+            s.collisions += 1
+        s.obs, s.info = t.obs, t.info
+        if t.done:
+            return self.callbacks.on_episode_end(self, self._end_episode(complete=True))
+        return True
+
+    # ------------------------------------------------------- evaluation
+    def evaluate_now(self, final: bool = False) -> Evaluation:
+        """Evaluate a frozen copy on ``eval_env``, record the row in ``state.eval_rows`` and log it."""
+        e = self.evaluation
+        n = e.episodes if final or self.eval_episodes is None else self.eval_episodes
+        result = evaluate(self.agent, self.eval_env, int(n), arbiter=self.arbiter, seed=self.seed + int(e.seed_offset),
+                          max_steps=e.max_steps, starts=bool(e.use_starts), greedy=e.greedy,
+                          figure_options=e.figures)
+        result.final = final
+        self.state.eval_rows.append({"step": self.state.step, "final": int(final), **result.figures})
+        self.last_evaluation = result
+        log.info("eval at step %d: return %.3f ± %.3f over %d episodes", self.state.step,
+                 result.figures["eval_return_mean"], result.figures["eval_return_std"], result.figures["eval_episodes"])
+        return result
+
+    def _periodic_evaluation(self) -> bool:
+        if self.eval_env is None:
+            return True
+        result = self.evaluate_now()
+        return self.callbacks.on_evaluation(self, result)
+
+    # -------------------------------------------------------------- run
+    def run(self) -> dict | None:
+        """Train, then evaluate; returns the final metrics (``None`` if paused or without ``eval_env``... see below).
+
+        Returns ``loop.metrics``: the final evaluation's figures and the run's
+        (``train_steps``, ``train_episodes``, ``steps_to_criterion``, ...), or
+        ``None`` when the run paused at ``pause_at``.
+
+        Raises
+        ------
+        Interrupted
+            After SIGINT/SIGTERM (``on_train_end`` ran with outcome ``interrupted``).
+        RunError
+            If the env failed or returned a reward that is not finite.
+        """
+        s = self.state
+        s.invocations += 1
+        self._clock, self._steps_at_clock = time.perf_counter(), s.step
+        self.callbacks.on_train_start(self)
+        try:
+            with (self._stop if self.handle_signals else _no_signals()):
+                self._train()
+        except Interrupted:
+            self._end(INTERRUPTED)
+            raise
+        except KeyboardInterrupt:
+            self._end(ABORTED)
+            raise
+        except Exception as exc:
+            self.error = exc
+            self._end(FAILED)
+            raise
+        self._end(self.outcome)
+        if self.outcome == PAUSED:
+            return None
+        return self._finish()
+
+    def _train(self) -> None:
+        s, total = self.state, self.steps
+        if self.eval_interval and 0 < s.step < total and s.step % self.eval_interval == 0 and \
+                not any(r["step"] == s.step and not r.get("final") for r in s.eval_rows):
+            # Extending a finished run: the periodic evaluation its end replaced by the final one.
+            self._periodic_evaluation()
+        self.outcome = COMPLETED
+        while s.step < total:
+            if self._stop.reason is not None:
+                raise Interrupted(self._stop.reason)
+            if self.pause_at is not None and s.step >= int(self.pause_at):
+                self.outcome = PAUSED
+                return
+            go_on = self._train_step()
+            if self.eval_interval and s.step % self.eval_interval == 0 and s.step < total:
+                go_on = self._periodic_evaluation() and go_on
+            go_on = self.callbacks.on_step(self) and go_on
+            if not go_on:
+                self.outcome = STOPPED_EARLY
+                log.info("a callback stopped training at step %d", s.step)
+                return
+
+    def _end(self, outcome: str) -> None:
+        self.outcome = outcome
+        self.sync_clock()
+        self.callbacks.on_train_end(self)
+
+    def _finish(self) -> dict:
+        s = self.state
+        if s.in_episode:
+            self._end_episode(complete=False)  # for the logs: the last row is the cut episode
+        figures = {}
+        if self.eval_env is not None:
+            figures = self.evaluate_now(final=True).figures
+        self.metrics = {
+            **figures,
+            # the first evaluation step within 5% of the run's best evaluation return (figures.steps_to_criterion)
+            "steps_to_criterion": steps_to_criterion(s.eval_rows),
+            "eval_return_best": max((r["eval_return_mean"] for r in s.eval_rows
+                                     if math.isfinite(r["eval_return_mean"])), default=math.nan),
+            "seed": self.seed,
+            "train_steps": s.step,
+            "train_episodes": s.episode,
+            "train_reflex_activations": s.reflex_activations,
+            "train_collisions": s.collisions,
+            "wall_seconds": s.wall_seconds,
+            "steps_per_second": s.step / s.wall_seconds if s.wall_seconds > 0 else math.nan,
+        }
+        if self.last_evaluation is not None and self.last_evaluation.final:
+            self.callbacks.on_evaluation(self, self.last_evaluation)
+        return self.metrics
+
+
+class _no_signals:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
