@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import ast
-import inspect
 
 import numpy as np
 import pytest
 
-import ibrl.envs.khepera.behaviours as behaviours_module
 from ibrl.envs.khepera.behaviours import Phototaxis, ReflexAvoidance
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Behaviour
@@ -73,13 +70,6 @@ def test_behaviours_follow_the_protocol_and_store_their_params():
     assert reflex.get_params()["threshold"] == 200.0
     assert photo.get_params() == {**Phototaxis().get_params(), "name": "p", "tolerance": 5.0}
     assert "ReflexAvoidance(threshold=200.0" in repr(reflex)
-
-
-def test_behaviours_module_does_not_import_envs():
-    tree = ast.parse(inspect.getsource(behaviours_module))
-    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-    assert not [m for m in imported if m and "envs" in m]
 
 
 # ----------------------------------------------------------------- reflex

@@ -11,12 +11,15 @@ from ibrl.core.errors import (
     ChainFormatError,
     ConfigError,
     IbrlError,
+    InvalidActionError,
     InvalidInstanceError,
     MetricStateError,
     ObservationError,
     PluginLoadError,
+    ResetNeeded,
     UnknownNameError,
 )
+from ibrl.core.evaluation import EnvFigures, EvalEpisode, env_figures_for, register_env_figures
 from ibrl.core.params import Params
 from ibrl.core.protocols import Agent, Behaviour, Estimator, Metric, Neighbourhood, Policy, Selector, UpdateRule
 from ibrl.core.registry import AGENTS, ENVS, METRICS, UPDATES, Registry
@@ -26,6 +29,7 @@ __all__ = [
     "Agent", "Arbiter", "Behaviour", "ChainFormatError", "ConfigError", "Decision", "Encoder", "Estimator",
     "IbrlError", "Instance", "InstanceChain", "InvalidInstanceError", "Metric", "MetricCheckError",
     "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy",
-    "Registry", "Selector", "UnknownNameError", "UpdateRule",
+    "Registry", "Selector", "UnknownNameError", "UpdateRule", "InvalidActionError", "ResetNeeded",
+    "EnvFigures", "EvalEpisode", "env_figures_for", "register_env_figures",
     "check_metric", "global_features_of", "make_encoder", "mark_global_features",
 ]

@@ -8,8 +8,6 @@ arguments.
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
 from typing import Any
 
 import gymnasium
@@ -25,26 +23,26 @@ from ibrl.core.errors import ConfigError
 def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make(id, **kwargs)``; ``None`` kwargs are dropped (the env's default applies).
 
-    ``max_episode_steps`` goes to the env's constructor when it takes one
-    (the ibrl envs truncate themselves), otherwise to gymnasium's
-    ``TimeLimit`` wrapper.
+    ``max_episode_steps`` (``None``: the env's own) goes where the env's
+    registration says: into its constructor kwargs when its ``EnvSpec``
+    declares ``max_episode_steps`` there (the ``.POMDP`` ids, whose default
+    depends on the problem), otherwise to gymnasium's ``TimeLimit``.
+
+    Raises
+    ------
+    ConfigError
+        If ``max_episode_steps`` is not an integer >= 1.
     """
-    import ibrl  # noqa: F401  (registers the ibrl/* ids)
+    import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     spec = gymnasium.spec(id)
     if max_episode_steps is None:
         return gymnasium.make(spec, **kwargs)
-    creator = spec.entry_point
-    if isinstance(creator, str):
-        creator = gymnasium.envs.registration.load_env_creator(creator)
-    try:
-        takes_horizon = "max_episode_steps" in inspect.signature(creator).parameters
-    except (TypeError, ValueError):
-        takes_horizon = False
-    if takes_horizon:
-        spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_episode_steps": int(max_episode_steps)})
-        return gymnasium.make(spec, **kwargs)
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+        raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+    if "max_episode_steps" in spec.kwargs:
+        return gymnasium.make(spec, **{**kwargs, "max_episode_steps": int(max_episode_steps)})
     return gymnasium.make(spec, max_episode_steps=int(max_episode_steps), **kwargs)
 
 

@@ -93,7 +93,7 @@ class KheperaLightEnv(gymnasium.Env):
         self,
         layout: RoomLayout | Mapping[str, Any] | None = None,
         obs_mode: str = "discrete",
-        max_episode_steps: int = 100,
+        max_episode_steps: int | None = 100,
         sensor_noise: float = 0.0,
         motor_noise: float = 0.0,
         light_falloff: float = 300.0,
@@ -106,9 +106,10 @@ class KheperaLightEnv(gymnasium.Env):
         if obs_mode not in ("discrete", "continuous"):
             raise ConfigError(f"obs_mode must be 'discrete' or 'continuous', got {obs_mode!r}")
         self.obs_mode = obs_mode
-        if int(max_episode_steps) < 1:
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
             raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        self.max_episode_steps = int(max_episode_steps)
+        # None: no limit of its own (gymnasium.make's TimeLimit truncates: the registered ibrl/KheperaLight-v0)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         for name, value in (("sensor_noise", sensor_noise), ("motor_noise", motor_noise)):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value}")
@@ -197,7 +198,7 @@ class KheperaLightEnv(gymnasium.Env):
             self._orientation = (self._orientation + 1) % 4
         self._steps += 1
         obs, reward, info = self._observe(collided)
-        truncated = self._steps >= self.max_episode_steps
+        truncated = self.max_episode_steps is not None and self._steps >= self.max_episode_steps
         return obs, reward, False, truncated, info
 
     def render(self):

@@ -1,0 +1,216 @@
+"""The public training API: ibrl.train / evaluate / load_agent / load_run, predict, save/load, callbacks.
+
+The headline check: ``ibrl.train`` and the ``ibrl`` run give bit-identical
+results for one config and seed (the same loop behind both).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+import gymnasium
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+
+import ibrl
+from ibrl.agents import make_agent
+from ibrl.agents.base import BaseAgent
+from ibrl.agents.baselines import TabularQ
+from ibrl.core import Arbiter
+from ibrl.core.errors import ChainFormatError
+from ibrl.envs.khepera import ReflexAvoidance
+from ibrl.experiment.callbacks import BestAgentCheckpoint, Callback, EarlyStopping
+from ibrl.experiment.loop import TIMING_KEYS, run
+
+QUIET = ["train.progress=false", "train.log_interval=0", "output.plots=false"]
+
+
+def make_cfg(*overrides):
+    GlobalHydra.instance().clear()
+    with initialize_config_module("ibrl.conf", version_base="1.3"):
+        return compose("config", overrides=[*QUIET, *overrides])
+
+
+def chain_bytes(agent) -> tuple:
+    c = agent.chain
+    return tuple(bytes(getattr(c, name)[: len(c)]) for name in ("q_buf",)) + (len(c),)
+
+
+def same_rows(a, b):
+    assert [{k: v for k, v in r.items()} for r in a] == [{k: v for k, v in r.items()} for r in b]
+
+
+@pytest.mark.slow
+def test_ibrl_train_gives_the_cli_run_bit_for_bit(tmp_path):
+    cfg = make_cfg("env=khepera", "agent=wnnm", "train.steps=300", "train.eval_interval=150",
+                   "env.max_episode_steps=120", "eval.max_steps=15", "seed=3")
+    cli = run(cfg, tmp_path / "cli")
+    payload, _ = ibrl.experiment.checkpoint.load_checkpoint(tmp_path / "cli" / "checkpoint.ckpt")
+
+    env = gymnasium.make("ibrl/KheperaLight-v0", max_episode_steps=120)
+    eval_env = gymnasium.make("ibrl/KheperaLight-v0", max_episode_steps=120)
+    agent = make_agent("wnnm", env.observation_space, env.action_space, seed=3)
+    arbiter = Arbiter([ReflexAvoidance()], reflex_penalty=-0.25, penalise_proposal=True)
+    result = ibrl.train(agent, env, 300, arbiter=arbiter, eval_env=eval_env, seed=3, eval_interval=150,
+                        eval_max_steps=15, eval_figures={"reach_radius_mm": 150.0})
+
+    assert {k: v for k, v in result.metrics.items() if k not in TIMING_KEYS} == \
+        {k: v for k, v in cli.items() if k not in TIMING_KEYS}
+    same_rows(result.episodes, payload["state"].episode_rows + [result.episodes[-1]])  # the CLI checkpoint precedes the cut row
+    assert result.evaluations[:-1] == payload["state"].eval_rows
+    assert np.array_equal(result.agent.chain.q_buf[: len(result.agent.chain)],
+                          payload["agent"].chain.q_buf[: len(payload["agent"].chain)])
+    assert result.metrics["train_reflex_activations"] > 0 and result.metrics["seed"] == 3
+
+
+def maze():
+    return gymnasium.make("ibrl/McCallumMaze-v0")
+
+
+def test_evaluate_returns_episodes_and_figures_and_leaves_the_agent_alone():
+    env = maze()
+    agent = make_agent("nsm", env.observation_space, env.action_space, seed=0)
+    ibrl.train(agent, env, 200, seed=0)
+    n = len(agent.chain)
+    result = ibrl.evaluate(agent, maze(), 3, seed=5, max_steps=20)
+    assert len(result.episodes) == 3 and all(1 <= e.length <= 20 for e in result.episodes)
+    assert result.figures["eval_episodes"] == 3
+    assert math.isclose(result.figures["eval_return_mean"], np.mean([e.ret for e in result.episodes]))
+    assert len(agent.chain) == n
+    again = ibrl.evaluate(agent, maze(), 3, seed=5, max_steps=20)
+    assert [e.actions for e in again.episodes] == [e.actions for e in result.episodes]
+
+
+def test_evaluate_uses_the_envs_starts_and_its_figures():
+    env = gymnasium.make("ibrl/KheperaLight-v0")
+    agent = make_agent("random", env.observation_space, env.action_space, seed=0)
+    result = ibrl.evaluate(agent, env, 10, max_steps=5)
+    assert len(result.episodes) == 3  # the room's three evaluation starts
+    assert {"final_distance_mm_mean", "starts_reached", "dance_turns"} <= set(result.figures)
+    assert len(ibrl.evaluate(agent, env, 2, max_steps=5, starts=False).episodes) == 2
+
+
+def test_predict_is_greedy_and_changes_nothing():
+    env = maze()
+    agent = make_agent("nsm", env.observation_space, env.action_space, seed=0)
+    ibrl.train(agent, env, 300, seed=1)
+    obs, info = env.reset(seed=2)
+    agent.begin_episode(obs, info=info)
+    before = (len(agent.chain), agent.chain.q_buf.copy(), agent.greedy, agent.learning, agent._proposed)
+    nxt, *_ = env.step(agent._proposed)
+    action = agent.predict(nxt)
+    clone = agent.frozen_copy()
+    assert action == clone.step(nxt, 0.0, False, False)
+    after = (len(agent.chain), agent.chain.q_buf, agent.greedy, agent.learning, agent._proposed)
+    assert before[0] == after[0] and np.array_equal(before[1], after[1]) and before[2:] == after[2:]
+    assert isinstance(agent.predict(obs), int)
+
+
+def test_save_and_load_round_trip_and_clear_errors(tmp_path):
+    env = maze()
+    agent = make_agent("nsm", env.observation_space, env.action_space, seed=0)
+    ibrl.train(agent, env, 150, seed=0)
+    path = tmp_path / "agent.ibrl"
+    agent.save(path)
+    loaded = BaseAgent.load(path)
+    assert np.array_equal(loaded.chain.q_buf, agent.chain.q_buf) and len(loaded.chain) == len(agent.chain)
+    assert ibrl.load_agent(path).predict(env.reset(seed=0)[0]) == agent.predict(env.reset(seed=0)[0])
+    with pytest.raises(TypeError, match="not a TabularQ"):
+        TabularQ.load(path)
+    path.write_bytes(path.read_bytes()[:-40])
+    with pytest.raises(ChainFormatError, match="agent.ibrl"):
+        ibrl.load_agent(path)
+    with pytest.raises(ChainFormatError, match="missing.ibrl"):
+        ibrl.load_agent(tmp_path / "missing.ibrl")
+
+
+def test_load_run_returns_the_trained_agent_and_its_env(tmp_path):
+    cfg = make_cfg("env=mccallum_maze", "agent=nsm", "train.steps=200", "train.eval_interval=100",
+                   "eval.episodes=2")
+    metrics = run(cfg, tmp_path)
+    loaded = ibrl.load_run(tmp_path)
+    assert loaded.env_config["id"] == "ibrl/McCallumMaze-v0" and loaded.state.step == 200
+    again = ibrl.evaluate(loaded.agent, loaded.make_env(), 2, seed=cfg.seed + cfg.eval.seed_offset)
+    assert again.figures["eval_return_mean"] == metrics["eval_return_mean"]
+    assert len(ibrl.load_agent(tmp_path).chain) == len(loaded.agent.chain)
+
+
+def test_seed_none_draws_and_records_a_seed(tmp_path):
+    env = maze()
+    agent = make_agent("random", env.observation_space, env.action_space, seed=0)
+    result = ibrl.train(agent, env, 20, seed=None)
+    assert isinstance(result.seed, int) and result.metrics["seed"] == result.seed
+    metrics = run(make_cfg("env=mccallum_maze", "agent=random", "seed=null", "train.steps=30",
+                           "train.eval_interval=0", "eval.episodes=1"), tmp_path)
+    recorded = (tmp_path / "config.yaml").read_text()
+    assert f"seed: {metrics['seed']}\n" in recorded
+    assert json.loads((tmp_path / "metrics.json").read_text())["seed"] == metrics["seed"]
+
+
+def test_early_stopping_and_best_checkpoint(tmp_path):
+    env = maze()
+    agent = make_agent("nsm", env.observation_space, env.action_space, seed=0)
+    best = BestAgentCheckpoint(tmp_path / "best.ibrl")
+    stop = EarlyStopping(target_return=-math.inf)  # any evaluation reaches it
+    result = ibrl.train(agent, env, 1000, eval_env=maze(), eval_interval=100, eval_episodes=2, seed=0,
+                        callbacks=[best, stop])
+    assert stop.stopped_at == 100 and result.outcome == "stopped_early" and result.metrics["train_steps"] == 100
+    assert best.best_step in (100,) and (tmp_path / "best.ibrl").exists()
+    saved = ibrl.load_agent(tmp_path / "best.ibrl")  # the agent as of step 100, where training stopped
+    assert len(saved.chain) == len(result.agent.chain) and np.array_equal(saved.chain.q_buf, result.agent.chain.q_buf)
+
+
+def test_a_callback_returning_false_stops_and_hooks_run_in_order():
+    seen = []
+
+    class Recorder(Callback):
+        def on_train_start(self, loop):
+            seen.append("start")
+
+        def on_episode_end(self, loop, row):
+            seen.append("episode")
+            return False
+
+        def on_train_end(self, loop):
+            seen.append(f"end:{loop.outcome}")
+
+    env = maze()
+    agent = make_agent("random", env.observation_space, env.action_space, seed=0)
+    result = ibrl.train(agent, env, 10_000, seed=0, callbacks=[Recorder()])
+    assert seen == ["start", "episode", "end:stopped_early"]
+    assert result.episodes[0]["complete"] == 1 and result.metrics["train_steps"] == result.episodes[0]["step"]
+
+
+def read_scalars(log_dir) -> dict[str, list[tuple[int, float]]]:
+    """Parse tensorboardX's event files (TFRecord framing around Event protobufs)."""
+    from tensorboardX.proto import event_pb2
+
+    scalars: dict[str, list] = {}
+    for path in sorted(log_dir.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        i = 0
+        while i < len(data):
+            (length,) = struct.unpack("<Q", data[i:i + 8])
+            event = event_pb2.Event.FromString(data[i + 12:i + 12 + length])
+            i += 12 + length + 4
+            for value in event.summary.value:
+                scalars.setdefault(value.tag, []).append((event.step, value.simple_value))
+    return scalars
+
+
+def test_tensorboard_writes_training_and_evaluation_scalars(tmp_path):
+    pytest.importorskip("tensorboardX")
+    env = maze()
+    agent = make_agent("nsm", env.observation_space, env.action_space, seed=0)
+    result = ibrl.train(agent, env, 300, eval_env=maze(), eval_interval=100, eval_episodes=2, seed=0,
+                        callbacks=[ibrl.TensorBoard(tmp_path / "tb")])
+    scalars = read_scalars(tmp_path / "tb")
+    returns = [v for _, v in scalars["train/episode_return"]]
+    complete = [r["return"] for r in result.episodes if r["complete"]]
+    assert np.allclose(returns, complete, rtol=1e-6)
+    assert [s for s, _ in scalars["eval/eval_return_mean"]] == [100, 200, 300]
+    assert math.isclose(scalars["eval/eval_return_mean"][-1][1], result.metrics["eval_return_mean"], rel_tol=1e-6)
