@@ -19,6 +19,7 @@ nav:
       - The Khepera experiment: tutorials/khepera.md
       - Sweeps and launchers: tutorials/sweeps.md
       - Reflex and learner on highway-env: tutorials/highway.md
+      - "The Python API: train, log, save, load": tutorials/python_api.md
   - Reliability: reliability.md
   - Results:
       - Khepera comparison: results/khepera/README.md

@@ -214,3 +214,30 @@ def test_tensorboard_writes_training_and_evaluation_scalars(tmp_path):
     assert np.allclose(returns, complete, rtol=1e-6)
     assert [s for s, _ in scalars["eval/eval_return_mean"]] == [100, 200, 300]
     assert math.isclose(scalars["eval/eval_return_mean"][-1][1], result.metrics["eval_return_mean"], rel_tol=1e-6)
+
+
+def test_an_env_config_brings_its_own_arbiter_and_evaluation_defaults(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tiger = make_cfg("env=tiger")
+    assert dict(tiger.arbiter.layers) == {} and tiger.eval.max_steps is None and dict(tiger.eval.figures) == {}
+    khepera = make_cfg("env=khepera", "experiment=default")
+    assert list(khepera.arbiter.layers) == ["reflex"] and khepera.eval.max_steps == 100
+    assert make_cfg("env=khepera", "arbiter=none").arbiter.layers == {}
+    ibrl_cmd = str(Path(sys.executable).parent / "ibrl")
+    subprocess.run([ibrl_cmd, "env=tiger", "agent=nsm", "train.steps=60", "train.eval_interval=0", "eval.episodes=1",
+                    *QUIET, f"hydra.run.dir={tmp_path}"], check=True, capture_output=True, text=True)
+    log_text = (tmp_path / "ibrl.log").read_text()
+    assert "nsm on ibrl/Tiger-v0 (seed 0)" in log_text and "InstanceAgent" not in log_text
+
+
+def test_bad_figure_options_fail_before_training(tmp_path):
+    from ibrl.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="reach_radius_mm must be a positive number"):
+        run(make_cfg("env=khepera", "agent=random", "eval.figures.reach_radius_mm=-1", "train.steps=10"), tmp_path)
+    assert not (tmp_path / "episodes.csv").exists()
+    with pytest.raises(ConfigError, match="reflex_penalty must be a finite number"):
+        Arbiter([], reflex_penalty=math.nan)

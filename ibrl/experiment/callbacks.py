@@ -24,7 +24,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-log = logging.getLogger("ibrl.experiment.loop")
+log = logging.getLogger(__name__)
 
 
 class Callback:

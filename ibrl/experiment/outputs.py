@@ -24,7 +24,7 @@ from ibrl.experiment.evaluation import plot_env_figures
 from ibrl.experiment.logs import EPISODE_FIELDS, write_csv, write_json
 from ibrl.experiment.training import COMPLETED, INTERRUPTED, PAUSED, STOPPED_EARLY
 
-log = logging.getLogger("ibrl.experiment.loop")
+log = logging.getLogger(__name__)
 
 
 class EpisodeLogs(Callback):

@@ -24,7 +24,7 @@ from ibrl.experiment.outputs import Checkpointer, EpisodeLogs, MetricsFile, Plot
 from ibrl.experiment.settings import check_run_settings
 from ibrl.experiment.training import INTERRUPTED, RunState, TrainingLoop
 
-log = logging.getLogger("ibrl.experiment.loop")
+log = logging.getLogger(__name__)
 
 
 def draw_seed() -> int:

@@ -6,7 +6,7 @@ import logging
 import signal
 import threading
 
-log = logging.getLogger("ibrl.experiment.loop")
+log = logging.getLogger(__name__)
 
 
 class StopFlag:

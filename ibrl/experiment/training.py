@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from ibrl.core.arbiter import Arbiter
+from ibrl.core.evaluation import env_figures_for
 from ibrl.experiment.callbacks import CallbackList
 from ibrl.experiment.episode import play_step
 from ibrl.experiment.errors import Interrupted
@@ -36,7 +37,7 @@ from ibrl.experiment.evaluation import EvalSettings, Evaluation, evaluate
 from ibrl.experiment.figures import steps_to_criterion
 from ibrl.experiment.signals import StopFlag
 
-log = logging.getLogger("ibrl.experiment.loop")
+log = logging.getLogger(__name__)
 
 #: metrics that measure the machine, not the run (left out when comparing runs)
 TIMING_KEYS = ("wall_seconds", "steps_per_second")
@@ -123,6 +124,8 @@ class TrainingLoop:
         self.error: BaseException | None = None
         self.metrics: dict | None = None
         self.last_evaluation: Evaluation | None = None
+        if eval_env is not None:  # the env's figures hook checks its options now, not after training
+            env_figures_for(eval_env, **self.evaluation.figures)
         self._stop = StopFlag()
         self._clock = time.perf_counter()
         self._steps_at_clock = self.state.step
@@ -208,7 +211,7 @@ class TrainingLoop:
 
     # -------------------------------------------------------------- run
     def run(self) -> dict | None:
-        """Train, then evaluate; returns the final metrics (``None`` if paused or without ``eval_env``... see below).
+        """Train, then evaluate a last time; returns the final metrics.
 
         Returns ``loop.metrics``: the final evaluation's figures and the run's
         (``train_steps``, ``train_episodes``, ``steps_to_criterion``, ...), or
