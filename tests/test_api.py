@@ -24,6 +24,7 @@ from ibrl.core import Arbiter
 from ibrl.core.errors import ChainFormatError
 from ibrl.envs.khepera import ReflexAvoidance
 from ibrl.experiment.callbacks import BestAgentCheckpoint, Callback, EarlyStopping
+from ibrl.experiment.checkpoint import load_checkpoint
 from ibrl.experiment.loop import TIMING_KEYS, run
 
 QUIET = ["train.progress=false", "train.log_interval=0", "output.plots=false"]
@@ -49,7 +50,7 @@ def test_ibrl_train_gives_the_cli_run_bit_for_bit(tmp_path):
     cfg = make_cfg("env=khepera", "agent=wnnm", "train.steps=300", "train.eval_interval=150",
                    "env.max_episode_steps=120", "eval.max_steps=15", "seed=3")
     cli = run(cfg, tmp_path / "cli")
-    payload, _ = ibrl.experiment.checkpoint.load_checkpoint(tmp_path / "cli" / "checkpoint.ckpt")
+    payload, _ = load_checkpoint(tmp_path / "cli" / "checkpoint.ckpt")
 
     env = gymnasium.make("ibrl/KheperaLight-v0", max_episode_steps=120)
     eval_env = gymnasium.make("ibrl/KheperaLight-v0", max_episode_steps=120)
@@ -137,6 +138,7 @@ def test_load_run_returns_the_trained_agent_and_its_env(tmp_path):
     again = ibrl.evaluate(loaded.agent, loaded.make_env(), 2, seed=cfg.seed + cfg.eval.seed_offset)
     assert again.figures["eval_return_mean"] == metrics["eval_return_mean"]
     assert len(ibrl.load_agent(tmp_path).chain) == len(loaded.agent.chain)
+    assert len(ibrl.load_agent(tmp_path / "checkpoint.ckpt").chain) == len(loaded.agent.chain)
 
 
 def test_seed_none_draws_and_records_a_seed(tmp_path):

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 from ibrl.core.arbiter import Arbiter
 from ibrl.core.errors import ChainFormatError
 from ibrl.experiment import checkpoint as ckpt
-from ibrl.experiment.evaluation import EvalSettings, Evaluation, evaluate
+from ibrl.experiment.evaluation import EvalSettings, Evaluation, evaluate  # noqa: F401  (ibrl.evaluate)
 from ibrl.experiment.training import RunState, TrainingLoop
 
 log = logging.getLogger("ibrl")
@@ -151,8 +151,3 @@ def load_run(run_dir) -> LoadedRun:
     run_dir = Path(run_dir)
     payload, _meta = ckpt.load_checkpoint(run_dir / ckpt.FILENAME)
     return LoadedRun(payload["agent"], payload["config"], payload["state"], run_dir)
-
-
-# re-exported for ibrl.evaluate
-evaluate = evaluate
-Evaluation = Evaluation

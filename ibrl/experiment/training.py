@@ -100,6 +100,11 @@ class TrainingLoop:
     handle_signals:
         Catch SIGINT/SIGTERM and stop at the next step boundary (raising
         :class:`~ibrl.experiment.errors.Interrupted` after ``on_train_end``).
+
+    Raises
+    ------
+    ConfigError
+        If the eval env's figures hook rejects ``evaluation.figures``.
     """
 
     def __init__(self, agent: Any, env: Any, steps: int, *, arbiter: Arbiter | None = None, eval_env: Any = None,
@@ -129,8 +134,6 @@ class TrainingLoop:
         self._stop = StopFlag()
         self._clock = time.perf_counter()
         self._steps_at_clock = self.state.step
-        if self.fresh:
-            self.env.action_space.seed(self.seed)
 
     # ------------------------------------------------------------ time
     def sync_clock(self) -> None:
@@ -225,6 +228,8 @@ class TrainingLoop:
             If the env failed or returned a reward that is not finite.
         """
         s = self.state
+        if self.fresh and s.invocations == 0:
+            self.env.action_space.seed(self.seed)  # a resumed env carries its action space's generator
         s.invocations += 1
         self._clock, self._steps_at_clock = time.perf_counter(), s.step
         self.callbacks.on_train_start(self)
