@@ -243,3 +243,24 @@ def test_bad_figure_options_fail_before_training(tmp_path):
     assert not (tmp_path / "episodes.csv").exists()
     with pytest.raises(ConfigError, match="reflex_penalty must be a finite number"):
         Arbiter([], reflex_penalty=math.nan)
+
+
+@pytest.mark.parametrize("env_id, horizon", [("ibrl/Tiger-v0", 300), ("ibrl/Tiger-v0", 7),
+                                             ("ibrl/KheperaLight-v0", 7), ("ibrl/KheperaLight-v0", 130)])
+def test_make_env_puts_the_horizon_where_the_env_declares_it(env_id, horizon):
+    from ibrl.experiment.build import make_env
+
+    env = make_env(env_id, max_episode_steps=horizon)
+    env.reset(seed=0)
+    steps, truncated, terminated = 0, False, False
+    while not (truncated or terminated):
+        _, _, terminated, truncated, _ = env.step(0)  # tiger: listen forever; khepera: forward (never terminal)
+        steps += 1
+    assert truncated and steps == horizon
+
+
+def test_the_registered_khepera_keeps_its_100_step_episodes():
+    env = gymnasium.make("ibrl/KheperaLight-v0")
+    env.reset(seed=0)
+    truncated_at = next(t for t in range(1, 200) if env.step(1)[3])
+    assert truncated_at == 100 and env.spec.max_episode_steps == 100

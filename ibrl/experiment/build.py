@@ -8,6 +8,7 @@ arguments.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium
@@ -25,8 +26,10 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
 
     ``max_episode_steps`` (``None``: the env's own) goes where the env's
     registration says: into its constructor kwargs when its ``EnvSpec``
-    declares ``max_episode_steps`` there (the ``.POMDP`` ids, whose default
-    depends on the problem), otherwise to gymnasium's ``TimeLimit``.
+    declares ``max_episode_steps`` there and no ``TimeLimit`` horizon of its
+    own (the ``.POMDP`` ids, whose default depends on the problem),
+    otherwise to gymnasium's ``TimeLimit`` (every other env, the Khepera's
+    included).
 
     Raises
     ------
@@ -41,8 +44,10 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
         return gymnasium.make(spec, **kwargs)
     if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:
         raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-    if "max_episode_steps" in spec.kwargs:
-        return gymnasium.make(spec, **{**kwargs, "max_episode_steps": int(max_episode_steps)})
+    if spec.max_episode_steps is None and "max_episode_steps" in spec.kwargs:
+        # gymnasium.make's own max_episode_steps is the TimeLimit's: the env's argument goes in the spec
+        spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_episode_steps": int(max_episode_steps)})
+        return gymnasium.make(spec, **kwargs)
     return gymnasium.make(spec, max_episode_steps=int(max_episode_steps), **kwargs)
 
 
