@@ -75,7 +75,8 @@ class KheperaLightEnv(gymnasium.Env):
 
     Parameters: ``layout`` a :class:`RoomLayout`, a mapping of its fields, or
     ``None`` for :func:`default_layout`; ``obs_mode`` ``"discrete"`` or
-    ``"continuous"``; ``max_episode_steps`` the truncation horizon;
+    ``"continuous"``; ``max_episode_steps`` the truncation horizon (``None``: none of its
+    own; the registered ``ibrl/KheperaLight-v0`` truncates at 100 with gymnasium's ``TimeLimit``);
     ``sensor_noise`` the standard deviation of the relative noise on
     proximity (``p * (1 + sensor_noise * N(0, 1))``) and of the additive
     noise on normalised light intensity; ``motor_noise`` the relative
