@@ -22,6 +22,7 @@ before it, so callbacks can write them.  Evaluation never changes training
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -234,7 +235,7 @@ class TrainingLoop:
         self._clock, self._steps_at_clock = time.perf_counter(), s.step
         self.callbacks.on_train_start(self)
         try:
-            with (self._stop if self.handle_signals else _no_signals()):
+            with (self._stop if self.handle_signals else contextlib.nullcontext()):
                 self._train()
         except Interrupted:
             self._end(INTERRUPTED)
@@ -302,11 +303,3 @@ class TrainingLoop:
         if self.last_evaluation is not None and self.last_evaluation.final:
             self.callbacks.on_evaluation(self, self.last_evaluation)
         return self.metrics
-
-
-class _no_signals:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
