@@ -8,7 +8,7 @@ env's true state --, or a plugin's).
 
 from __future__ import annotations
 
-from ibrl.agents.baselines import RandomAgent, TabularQ, WindowQ
+from ibrl.agents.baselines import BehaviourAgent, RandomAgent, TabularQ, WindowQ
 from ibrl.agents.estimators import UniformMean, WeightedMean
 from ibrl.agents.exploration import NoveltyBonus, action_familiarity
 from ibrl.agents.instance import InstanceAgent
@@ -38,6 +38,6 @@ def make_agent(name: str, observation_space, action_space, seed: int | None = No
 __all__ = [
     "InstanceAgent", "TopKSelector", "top_k", "WeightedMean", "UniformMean", "WNNMUpdate", "NSMUpdate",
     "QUpdate", "UpdateRuleBase", "WNNMReplayUpdate", "WNNMLambdaUpdate", "EpsilonGreedy", "Softmax",
-    "NoveltyBonus", "action_familiarity", "TabularQ", "WindowQ", "RandomAgent", "PoseQ",
+    "NoveltyBonus", "action_familiarity", "TabularQ", "WindowQ", "RandomAgent", "PoseQ", "BehaviourAgent",
     "nsm_agent", "wnnm_agent", "kernel_agent", "make_agent", "make_update", "AGENTS",
 ]

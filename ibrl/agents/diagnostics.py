@@ -31,6 +31,7 @@ import math
 from typing import Any, Callable, Hashable, Iterable, Mapping, Sequence
 
 from ibrl.core.errors import ObservationError
+from ibrl.core.evaluation import aggregate_neighbourhood  # noqa: F401  (re-exported: the evaluation-side summary)
 
 #: The ``info`` key an env's true hidden state comes under.
 TRUE_STATE_KEY = "true_state"
@@ -135,28 +136,3 @@ def neighbourhood_purity(ids_per_action: Sequence, scores_per_action: Sequence,
     else:
         purity = sum(s for st, s in known if st == current) / total
     return {"purity": float(purity), "distinct_states": int(distinct), "neighbours": int(len(union))}
-
-
-def aggregate_neighbourhood(per_episode: Iterable[Sequence[Mapping[str, Any]]]) -> dict[str, float]:
-    """Evaluation summary of per-step diagnostics (one sequence per episode).
-
-    Over the steps whose purity is defined (at least one neighbour with a
-    known true state, current state known): ``neighbour_purity`` the mean
-    purity, ``neighbour_distinct_states`` the mean number of distinct true
-    states.  Returns ``{}`` when no step qualifies (an agent without
-    neighbourhoods, an env without ``info["true_state"]``), so runs that
-    cannot be diagnosed add no columns to ``metrics.json``.
-    """
-    purities, distinct = [], []
-    for episode in per_episode:
-        for step in episode:
-            p = float(step.get("purity", math.nan))
-            if math.isfinite(p):
-                purities.append(p)
-                distinct.append(float(step["distinct_states"]))
-    if not purities:
-        return {}
-    return {
-        "neighbour_purity": sum(purities) / len(purities),
-        "neighbour_distinct_states": sum(distinct) / len(distinct),
-    }

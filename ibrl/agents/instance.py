@@ -49,9 +49,6 @@ class InstanceAgent(BaseAgent):
         Seeds the policy; same seed, same stream → same actions and values.
     """
 
-    #: today's loop passes ``info`` only to agents that ask (it feeds the true-state diagnostics)
-    uses_info = True
-
     def __init__(
         self,
         observation_space: Any,

@@ -37,9 +37,6 @@ class PoseQ(WindowQ):
     and the envs that provide it.
     """
 
-    #: today's loop passes ``info`` to ``step`` only to agents that set this
-    uses_info = True
-
     def __init__(self, observation_space: Any, action_space: Any, alpha: float = 0.2, gamma: float = 0.9,
                  epsilon: float = 0.1, initial_q: float = 0.0, seed: int | None = None):
         super().__init__(observation_space, action_space, 0, alpha, gamma, epsilon, initial_q, seed)

@@ -9,7 +9,6 @@ arguments.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 from typing import Any
 
 import gymnasium
@@ -17,7 +16,7 @@ import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from ibrl.agents.base import BaseAgent
+from ibrl.agents.baselines import BehaviourAgent  # noqa: F401  (its old import path)
 from ibrl.core.arbiter import Arbiter
 from ibrl.core.errors import ConfigError
 
@@ -25,64 +24,31 @@ from ibrl.core.errors import ConfigError
 def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make(id, **kwargs)``; ``None`` kwargs are dropped (the env's default applies).
 
-    ``max_episode_steps`` goes to the env's constructor when it takes one
-    (the ibrl envs truncate themselves), otherwise to gymnasium's
-    ``TimeLimit`` wrapper.
+    ``max_episode_steps`` (``None``: the env's own) goes where the env's
+    registration says: into its constructor kwargs when its ``EnvSpec``
+    declares ``max_episode_steps`` there and no ``TimeLimit`` horizon of its
+    own (the ``.POMDP`` ids, whose default depends on the problem),
+    otherwise to gymnasium's ``TimeLimit`` (every other env, the Khepera's
+    included).
+
+    Raises
+    ------
+    ConfigError
+        If ``max_episode_steps`` is not an integer >= 1.
     """
-    import ibrl  # noqa: F401  (registers the ibrl/* ids)
+    import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     spec = gymnasium.spec(id)
     if max_episode_steps is None:
         return gymnasium.make(spec, **kwargs)
-    creator = spec.entry_point
-    if isinstance(creator, str):
-        creator = gymnasium.envs.registration.load_env_creator(creator)
-    try:
-        takes_horizon = "max_episode_steps" in inspect.signature(creator).parameters
-    except (TypeError, ValueError):
-        takes_horizon = False
-    if takes_horizon:
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+        raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+    if spec.max_episode_steps is None and "max_episode_steps" in spec.kwargs:
+        # gymnasium.make's own max_episode_steps is the TimeLimit's: the env's argument goes in the spec
         spec = dataclasses.replace(spec, kwargs={**spec.kwargs, "max_episode_steps": int(max_episode_steps)})
         return gymnasium.make(spec, **kwargs)
     return gymnasium.make(spec, max_episode_steps=int(max_episode_steps), **kwargs)
-
-
-class BehaviourAgent(BaseAgent):
-    """A hand-coded agent: a :class:`~ibrl.core.protocols.Behaviour` chooses every action.
-
-    The behaviour reads the env's ``info`` (the Khepera's raw sensors), so
-    this agent sets ``uses_info`` and the run loop passes ``info`` to
-    :meth:`step`.  When the behaviour abstains the agent plays
-    ``fallback_action``.  It does not learn.
-    """
-
-    uses_info = True
-
-    def __init__(self, observation_space: Any, action_space: Any, behaviour: Any, fallback_action: int = 0,
-                 seed: int | None = None):
-        self.observation_space = observation_space
-        self.action_space = action_space
-        self.behaviour = behaviour
-        self.fallback_action = fallback_action
-        self.seed = seed
-        self._setup(observation_space, action_space, seed)
-        if not 0 <= int(fallback_action) < self.n_actions:
-            raise ConfigError(f"fallback_action {fallback_action} is outside 0..{self.n_actions - 1}")
-
-    def _act(self, obs: Any, info: dict | None) -> int:
-        action = self.behaviour.propose(obs, info or {})
-        self._proposed = int(self.fallback_action if action is None else action)
-        return self._proposed
-
-    def begin_episode(self, obs: Any, info: dict | None = None) -> int:
-        return self._act(obs, info)
-
-    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
-             info: dict | None = None) -> int:
-        self._check_executed(executed_action)
-        self._check_reward(reward)
-        return self._act(obs, info)
 
 
 def build_env(env_cfg: DictConfig) -> gymnasium.Env:
@@ -105,9 +71,10 @@ def build_agent(agent_cfg: DictConfig, env: gymnasium.Env, seed: int | None) -> 
 
 
 def build_arbiter(arbiter_cfg: DictConfig) -> Arbiter:
-    """An :class:`~ibrl.core.Arbiter` whose layers are the config's ``layers``, in order."""
+    """An :class:`~ibrl.core.Arbiter`: the config's ``layers`` in order, its ``reflex_penalty`` and ``penalise_proposal``."""
     layers = [instantiate(node, _convert_="all") for node in (arbiter_cfg.get("layers") or {}).values()]
-    return Arbiter(layers)
+    return Arbiter(layers, reflex_penalty=arbiter_cfg.get("reflex_penalty"),
+                   penalise_proposal=bool(arbiter_cfg.get("penalise_proposal", False)))
 
 
 def to_builtin(value: Any) -> Any:

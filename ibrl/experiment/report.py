@@ -327,7 +327,7 @@ def build_report(root: Path, out: Path, metrics: list[str] | None = None, group_
             "failed": {str(r.path): r.problem for r in failed}, "plots": [str(p) for p in plots]}
 
 
-#: figures of the aliasing table (ibrl.agents.diagnostics.aggregate_neighbourhood), then the return
+#: figures of the aliasing table (ibrl.core.evaluation.aggregate_neighbourhood), then the return
 ALIASING_KEYS = ("neighbour_purity", "neighbour_distinct_states", "eval_return_mean")
 
 

@@ -62,7 +62,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ibrl.core.encoders import mark_global_features
-from ibrl.core.errors import ConfigError
+from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded
 from ibrl.envs.khepera.layout import (
     FORWARD_STEP,
     ORIENTATION_VECTORS,
@@ -83,7 +83,8 @@ class KheperaLightEnv(gymnasium.Env):
 
     Parameters: ``layout`` a :class:`RoomLayout`, a mapping of its fields, or
     ``None`` for :func:`default_layout`; ``obs_mode`` ``"discrete"`` or
-    ``"continuous"``; ``max_episode_steps`` the truncation horizon;
+    ``"continuous"``; ``max_episode_steps`` the truncation horizon (``None``: none of its
+    own; the registered ``ibrl/KheperaLight-v0`` truncates at 100 with gymnasium's ``TimeLimit``);
     ``sensor_noise`` the standard deviation of the relative noise on
     proximity (``p * (1 + sensor_noise * N(0, 1))``) and of the additive
     noise on normalised light intensity; ``motor_noise`` the relative
@@ -101,7 +102,7 @@ class KheperaLightEnv(gymnasium.Env):
         self,
         layout: RoomLayout | Mapping[str, Any] | None = None,
         obs_mode: str = "discrete",
-        max_episode_steps: int = 100,
+        max_episode_steps: int | None = 100,
         sensor_noise: float = 0.0,
         motor_noise: float = 0.0,
         light_falloff: float = 300.0,
@@ -114,9 +115,10 @@ class KheperaLightEnv(gymnasium.Env):
         if obs_mode not in ("discrete", "continuous"):
             raise ConfigError(f"obs_mode must be 'discrete' or 'continuous', got {obs_mode!r}")
         self.obs_mode = obs_mode
-        if int(max_episode_steps) < 1:
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
             raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        self.max_episode_steps = int(max_episode_steps)
+        # None: no limit of its own (gymnasium.make's TimeLimit truncates: the registered ibrl/KheperaLight-v0)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         for name, value in (("sensor_noise", sensor_noise), ("motor_noise", motor_noise)):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value}")
@@ -189,7 +191,7 @@ class KheperaLightEnv(gymnasium.Env):
     def step(self, action):
         a = _action_index(action)
         if not self._ready:
-            raise RuntimeError("KheperaLightEnv.step() called before reset()")
+            raise ResetNeeded("KheperaLightEnv.step() called before reset()")
         collided = False
         if a == FORWARD:
             dx, dy = ORIENTATION_VECTORS[self._orientation] * FORWARD_STEP
@@ -205,7 +207,7 @@ class KheperaLightEnv(gymnasium.Env):
             self._orientation = (self._orientation + 1) % 4
         self._steps += 1
         obs, reward, info = self._observe(collided)
-        truncated = self._steps >= self.max_episode_steps
+        truncated = self.max_episode_steps is not None and self._steps >= self.max_episode_steps
         return obs, reward, False, truncated, info
 
     def render(self):
@@ -321,7 +323,7 @@ def _action_index(action: Any) -> int:
         if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
             a = int(action)
     if a is None or not 0 <= a <= 2:
-        raise ValueError(f"invalid action {action!r}: KheperaLight's action space is Discrete(3) (0 forward, 1 turn right, 2 turn left)")
+        raise InvalidActionError(f"invalid action {action!r}: KheperaLight's action space is Discrete(3) (0 forward, 1 turn right, 2 turn left)")
     return a
 
 
