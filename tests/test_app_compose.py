@@ -166,10 +166,10 @@ def test_env_schemas_match_the_khepera_constructor():
     for key, value in node.items():
         if key in ("_target_", "id"):
             continue
-        if key == "layout":  # the constructor's None means default_layout(); the schema spells it out
-            from ibrl.envs.khepera import RoomLayout, default_layout
+        if key == "layout":  # all null: the room as shipped, as the constructor's None
+            from ibrl.envs.khepera import RoomLayout
 
-            assert RoomLayout.from_config(value) == default_layout(), "KheperaLayoutConf != default_layout()"
+            assert RoomLayout.from_config(value, node["room"]) == RoomLayout.named(node["room"])
             continue
         expected = defaults[key]
         assert value == (list(expected) if isinstance(expected, tuple) else expected), key

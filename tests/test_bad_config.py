@@ -119,12 +119,12 @@ CASES = [
     (["env.max_episode_steps=0"], r"max_episode_steps must be >= 1, got 0"),
     (["env.sensor_noise=-1"], r"sensor_noise must be a finite number >= 0"),
     (["env.light_cuts=[0.5,0.25,0.1]"], r"light_cuts must be three increasing numbers"),
-    # the Khepera room (env.layout.* is the RoomLayout, defaults = default_layout())
+    # the Khepera room (env.layout.* is the RoomLayout, null keeps env.room's value)
     (["env.layout.width=0", "env.layout.height=0"], r"room is empty or degenerate"),
     (["env.layout.width=40"], r"room is empty or degenerate: 40.0 x 600.0 mm"),
-    (["env.layout.light=[290,300]"], r"light \(290.0, 300.0\) is inside obstacle boxes\[0\]"),
+    (["env.layout.light=[450,300]"], r"light \(450.0, 300.0\) is inside obstacle boxes\[0\]"),
     (["env.layout.light=[2000,300]"], r"light \(2000.0, 300.0\) is outside the room"),
-    (["env.layout.starts=[[290,300,0]]"], r"starts\[0\] = \(290.0, 300.0, 0\): robot at .* overlaps obstacle boxes\[0\]"),
+    (["env.layout.starts=[[450,300,0]]"], r"starts\[0\] = \(450.0, 300.0, 0\): robot at .* overlaps obstacle boxes\[0\]"),
     (["env.layout.starts=[[10,10,0]]"], r"starts\[0\] .* is not inside the room"),
     (["env.layout.starts=[[80,80,7]]"], r"starts\[0\]: orientation must be a compass index 0..3"),
     (["env.layout.starts=[]"], r"starts is empty"),
@@ -168,7 +168,7 @@ def test_command_line_errors_exit_non_zero_with_the_message(tmp_path):
     bad = malformed_pomdp(tmp_path)
     cli = {
         "k": (["agent.selector.k=-1"], "selector: k must be an integer >= 1, got -1"),
-        "light": (["env.layout.light=[290,300]"], "is inside obstacle boxes[0]"),
+        "light": (["env.layout.light=[450,300]"], "is inside obstacle boxes[0]"),
         "malformed": (["env=pomdp_file", f"env.path={bad}", "agent=nsm", "arbiter=none"],
                       "bad.POMDP:8: expected a probability after 'T: open : left : right', got 'foo'"),
         "seed": (["seed=-3"], "seed must be an integer >= 0, got -3"),

@@ -21,6 +21,7 @@ from ibrl.envs.khepera import (
     KheperaLightEnv,
     RoomLayout,
     default_layout,
+    shadow_layout,
     plot_paths,
 )
 from ibrl.envs.khepera.physics import COLLISION_SLOP
@@ -65,18 +66,18 @@ def test_gymnasium_make_after_import_ibrl():
 
 
 def test_observation_space_size_and_global_features():
-    env = KheperaLightEnv()
+    env = KheperaLightEnv(room="shadow")
     assert tuple(env.observation_space.nvec) == (6, 4, 4, 4, 4, 4, 4, 4, 4, 4)
     assert int(np.prod(env.observation_space.nvec)) == 1_572_864
     assert global_features_of(env.observation_space) == (0, 1)
     assert make_encoder(env.observation_space).global_features == (0, 1)
-    cont = KheperaLightEnv(obs_mode="continuous")
+    cont = KheperaLightEnv(room="shadow", obs_mode="continuous")
     assert cont.observation_space.shape == (18,)
     assert global_features_of(cont.observation_space) == (16, 17)
 
 
 def test_info_keys_and_consistency_with_observation():
-    env = KheperaLightEnv(sensor_noise=0.05)
+    env = KheperaLightEnv(room="shadow", sensor_noise=0.05)
     obs, info = env.reset(seed=3)
     rng = np.random.default_rng(3)
     for _ in range(300):
@@ -99,7 +100,7 @@ def test_info_keys_and_consistency_with_observation():
 
 
 def test_continuous_observation_holds_raw_readings_not_position():
-    env = KheperaLightEnv(obs_mode="continuous")
+    env = KheperaLightEnv(room="shadow", obs_mode="continuous")
     obs, info = env.reset(seed=1)
     obs, *_, info = env.step(0)
     np.testing.assert_allclose(obs[:8], info["proximity"], rtol=1e-6)
@@ -108,7 +109,7 @@ def test_continuous_observation_holds_raw_readings_not_position():
 
 
 def test_same_seed_same_trajectory_with_noise():
-    make = lambda: KheperaLightEnv(sensor_noise=0.05, motor_noise=0.05)  # noqa: E731
+    make = lambda: KheperaLightEnv(room="shadow", sensor_noise=0.05, motor_noise=0.05)  # noqa: E731
     a = random_steps(make(), 300, seed=11)
     b = random_steps(make(), 300, seed=11)
     for x, y in zip(a, b):
@@ -124,7 +125,7 @@ def test_same_seed_same_trajectory_with_noise():
 
 
 def test_truncation_and_no_termination():
-    env = KheperaLightEnv(max_episode_steps=5)
+    env = KheperaLightEnv(room="shadow", max_episode_steps=5)
     env.reset(seed=0)
     flags = [env.step(1)[2:4] for _ in range(5)]
     assert flags == [(False, False)] * 4 + [(False, True)]
@@ -143,7 +144,7 @@ def test_actions_turn_and_move():
 
 
 def test_invalid_action_raises_clear_error():
-    env = KheperaLightEnv()
+    env = KheperaLightEnv(room="shadow")
     env.reset(seed=0)
     for bad in (3, -1, 1.5, "0", None):
         with pytest.raises(ValueError, match=r"Discrete\(3\)"):
@@ -153,12 +154,12 @@ def test_invalid_action_raises_clear_error():
 
 def test_step_before_reset_raises():
     with pytest.raises(RuntimeError, match="reset"):
-        KheperaLightEnv().step(0)
+        KheperaLightEnv(room="shadow").step(0)
 
 
 # ---------------------------------------------------------------- starts
 def test_reset_start_options():
-    env = KheperaLightEnv()
+    env = KheperaLightEnv(room="shadow")
     _, info = env.reset(options={"start": (400.0, 300.0, math.pi)})  # radians snap to the compass
     assert info["position"] == (400.0, 300.0) and info["orientation"] == 2
     _, info = env.reset(options={"start": (400.0, 300.0, 3)})  # an int is a compass index
@@ -181,11 +182,11 @@ def test_reset_start_options():
 )
 def test_bad_start_raises(start, message):
     with pytest.raises(ConfigError, match=message):
-        KheperaLightEnv().reset(options={"start": start})
+        KheperaLightEnv(room="shadow").reset(options={"start": start})
 
 
 def test_random_resets_are_collision_free():
-    env = KheperaLightEnv()
+    env = KheperaLightEnv(room="shadow")
     for seed in range(200):
         _, info = env.reset(seed=seed)
         assert env.layout.clearance(*info["position"]) >= ROBOT_RADIUS
@@ -210,7 +211,7 @@ def test_random_resets_are_collision_free():
     ],
 )
 def test_bad_layout_raises_config_error(changes, message):
-    fields = dict(default_layout().__dict__)
+    fields = dict(shadow_layout().__dict__)
     fields.update(changes)
     with pytest.raises(ConfigError, match=message):
         RoomLayout(**fields)
@@ -225,11 +226,11 @@ def test_layout_from_config_mapping_with_lists():
 
 
 def test_default_starts_reach_the_lamp_in_well_under_100_actions():
-    layout = default_layout()
+    layout = shadow_layout()
     for start in layout.starts:
         plan = shortest_actions(layout, start, goal_distance=100.0)
         assert plan is not None and len(plan) < 60
-        env = KheperaLightEnv()
+        env = KheperaLightEnv(room="shadow")
         env.reset(options={"start": start})
         for a in plan:
             *_, info = env.step(a)
@@ -288,7 +289,7 @@ def test_box_between_robot_and_lamp_darkens_the_sensors():
 
 def test_sensor_grids_never_hide_an_obstacle_or_a_shadow():
     """The culling grids are an optimisation: compare against a brute-force reading."""
-    layout = default_layout()
+    layout = shadow_layout()
     fast = SensorArray(layout)
     brute = SensorArray(layout)
     brute._near_grid = [[(1 << 8) - 1] * brute._nx for _ in range(brute._ny)]  # every obstacle, everywhere
@@ -346,7 +347,7 @@ def test_vectorised_ray_casting_matches_brute_force():
 
 # ----------------------------------------------------------------- physics
 def test_physics_keeps_the_disc_out_of_walls_and_boxes_and_reports_collisions():
-    env = KheperaLightEnv(motor_noise=0.05, max_episode_steps=10**6)
+    env = KheperaLightEnv(room="shadow", motor_noise=0.05, max_episode_steps=10**6)
     positions, _, _, collisions = random_steps(env, 6000, seed=2)
     clearance = np.array([env.layout.clearance(x, y) for x, y in positions])
     assert clearance.min() >= ROBOT_RADIUS - 2 * COLLISION_SLOP
@@ -355,7 +356,7 @@ def test_physics_keeps_the_disc_out_of_walls_and_boxes_and_reports_collisions():
 
 def test_collision_flag_agrees_with_swept_geometry():
     """Noise-free, a forward step touches something iff its straight sweep comes within a radius."""
-    env = KheperaLightEnv(max_episode_steps=10**6)
+    env = KheperaLightEnv(room="shadow", max_episode_steps=10**6)
     rng = np.random.default_rng(4)
     _, info = env.reset(seed=4)
     clear_hits = 0
@@ -387,17 +388,17 @@ def test_collision_flag_matches_geometry_head_on():
 
 # ------------------------------------------------------------- rendering
 def test_render_rgb_array():
-    env = KheperaLightEnv(render_mode="rgb_array")
+    env = KheperaLightEnv(room="shadow", render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.shape[0] > 100 and frame.shape[1] > 100
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) >= 5  # floor, walls, boxes, lamp, robot
-    assert KheperaLightEnv().render() is None
+    assert KheperaLightEnv(room="shadow").render() is None
 
 
 def test_plot_paths_writes_png_atomically(tmp_path):
-    layout = default_layout()
+    layout = shadow_layout()
     paths = [np.array([[80, 80], [200, 80], [200, 120]]), np.array([[80, 520], [300, 520]])]
     out = tmp_path / "sub" / "paths.png"
     written = plot_paths(layout, paths, out, title="test", labels=["a", "b"])

@@ -229,19 +229,17 @@ class GymEnvConf:
 
 @dataclass
 class KheperaLayoutConf:
-    """The room (:class:`ibrl.envs.khepera.layout.RoomLayout`), mm; the defaults are ``default_layout()``.
+    """Changes to the room (:class:`ibrl.envs.khepera.layout.RoomLayout`), mm; ``null`` keeps ``env.room``'s value.
 
-    ``env.layout.light=[290,300]`` or ``env.layout.width=0`` are checked when the env is built: a
+    ``env.layout.light=[450,300]`` or ``env.layout.width=0`` are checked when the env is built: a
     degenerate room, a light inside a box or a start overlapping one raises ``ConfigError`` naming it.
     """
 
-    width: float = 1000.0
-    height: float = 600.0
-    boxes: List[Any] = field(default_factory=lambda: [
-        [250.0, 150.0, 330.0, 450.0], [480.0, 400.0, 600.0, 600.0], [520.0, 0.0, 600.0, 220.0],
-        [720.0, 250.0, 800.0, 330.0]])  # (x_min, y_min, x_max, y_max) each
-    light: List[float] = field(default_factory=lambda: [880.0, 480.0])
-    starts: List[Any] = field(default_factory=lambda: [[80.0, 80.0, 0], [80.0, 520.0, 0], [130.0, 270.0, 2]])
+    width: Optional[float] = None
+    height: Optional[float] = None
+    boxes: Optional[List[Any]] = None  # [[x_min, y_min, x_max, y_max], ...]
+    light: Optional[List[float]] = None  # [x, y]
+    starts: Optional[List[Any]] = None  # [[x, y, orientation], ...], orientation 0 east .. 3 south
     region_x_splits: Optional[List[float]] = None  # None: three equal columns
     region_y_splits: Optional[List[float]] = None  # None: two equal rows
 
@@ -250,6 +248,7 @@ class KheperaLayoutConf:
 class KheperaEnvConf:
     _target_: str = "ibrl.experiment.build.make_env"
     id: str = "ibrl/KheperaLight-v0"
+    room: str = "paper"  # a shipped room: paper (the default) | shadow (the hard, exploration-bound one)
     layout: KheperaLayoutConf = field(default_factory=KheperaLayoutConf)
     obs_mode: str = "discrete"  # discrete | continuous
     max_episode_steps: int = 100  # training restarts from a random pose every 100 steps

@@ -4,7 +4,7 @@ Modules, one idea each: :mod:`.layout` (the room as a validated dataclass),
 :mod:`.physics` (pymunk motion), :mod:`.sensors` (IR proximity and light),
 :mod:`.env` (the gymnasium env), :mod:`.render` (rgb_array frames),
 :mod:`.plot` (Figure-2-style path plots), :mod:`.planning` (shortest action
-sequences through a layout, to check that a layout is solvable).
+sequences and the gamma-optimal policy through a room: oracle references).
 """
 
 from ibrl.envs.khepera.env import FORWARD, TURN_LEFT, TURN_RIGHT, KheperaLightEnv
@@ -13,8 +13,11 @@ from ibrl.envs.khepera.layout import (
     ORIENTATION_NAMES,
     ROBOT_DIAMETER,
     ROBOT_RADIUS,
+    ROOMS,
     RoomLayout,
     default_layout,
+    paper_layout,
+    shadow_layout,
 )
 from ibrl.envs.khepera.plot import plot_paths
 from ibrl.envs.khepera.sensors import BRIGHT, DARK, FRONT_SENSORS, SENSOR_ANGLES_DEG
@@ -23,6 +26,9 @@ __all__ = [
     "KheperaLightEnv",
     "RoomLayout",
     "default_layout",
+    "paper_layout",
+    "shadow_layout",
+    "ROOMS",
     "plot_paths",
     "FORWARD",
     "TURN_RIGHT",

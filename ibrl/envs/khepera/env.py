@@ -73,8 +73,10 @@ OBS_NVEC = (6, 4, 4, 4, 4, 4, 4, 4, 4, 4)
 class KheperaLightEnv(gymnasium.Env):
     """The Khepera light room; see the module docstring for the conventions.
 
-    Parameters: ``layout`` a :class:`RoomLayout`, a mapping of its fields, or
-    ``None`` for :func:`default_layout`; ``obs_mode`` ``"discrete"`` or
+    Parameters: ``room`` the name of a shipped room (:data:`~ibrl.envs.khepera.layout.ROOMS`:
+    ``"paper"``, the default, or ``"shadow"``); ``layout`` a :class:`RoomLayout`, a mapping of
+    fields that replace the room's (``None`` entries keep them), or ``None`` for the room as
+    shipped; ``obs_mode`` ``"discrete"`` or
     ``"continuous"``; ``max_episode_steps`` the truncation horizon;
     ``sensor_noise`` the standard deviation of the relative noise on
     proximity (``p * (1 + sensor_noise * N(0, 1))``) and of the additive
@@ -92,6 +94,7 @@ class KheperaLightEnv(gymnasium.Env):
     def __init__(
         self,
         layout: RoomLayout | Mapping[str, Any] | None = None,
+        room: str = "paper",
         obs_mode: str = "discrete",
         max_episode_steps: int = 100,
         sensor_noise: float = 0.0,
@@ -102,7 +105,8 @@ class KheperaLightEnv(gymnasium.Env):
         substeps: int = 3,
         render_mode: str | None = None,
     ):
-        self.layout = RoomLayout.from_config(layout)
+        self.room = room
+        self.layout = RoomLayout.from_config(layout, room)
         if obs_mode not in ("discrete", "continuous"):
             raise ConfigError(f"obs_mode must be 'discrete' or 'continuous', got {obs_mode!r}")
         self.obs_mode = obs_mode

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -163,6 +163,31 @@ class RoomLayout:
             segs += [[(x0, y0), (x1, y0)], [(x1, y0), (x1, y1)], [(x1, y1), (x0, y1)], [(x0, y1), (x0, y0)]]
         return np.array(segs, dtype=float).reshape(-1, 2, 2)
 
+    def boxes_on_segment(self, a: tuple[float, float], b: tuple[float, float]) -> list[int]:
+        """Indices of the boxes the straight segment from ``a`` to ``b`` passes through (touching counts).
+
+        Exact (Liang-Barsky clipping of the segment against each rectangle).
+        """
+        (ax, ay), (bx, by) = a, b
+        dx, dy = bx - ax, by - ay
+        hits = []
+        for i, (x0, y0, x1, y1) in enumerate(self.boxes):
+            lo, hi = 0.0, 1.0
+            for p, q in ((-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)):
+                if p == 0.0:
+                    if q < 0.0:
+                        lo, hi = 1.0, 0.0  # parallel to this side and outside it
+                        break
+                    continue
+                t = q / p
+                if p < 0.0:
+                    lo = max(lo, t)
+                else:
+                    hi = min(hi, t)
+            if lo <= hi:
+                hits.append(i)
+        return hits
+
     def clearance(self, x: float, y: float) -> float:
         """Distance from (x, y) to the nearest wall or box surface."""
         d = min(x, y, self.width - x, self.height - y)
@@ -171,25 +196,69 @@ class RoomLayout:
         return d
 
     @classmethod
-    def from_config(cls, cfg: RoomLayout | Mapping[str, Any] | None) -> RoomLayout:
-        """A layout from ``None`` (the default), a layout, or a mapping of its fields."""
+    def named(cls, name: str) -> RoomLayout:
+        """The shipped room called ``name`` (one of :data:`ROOMS`)."""
+        try:
+            return ROOMS[name]()
+        except (KeyError, TypeError):
+            raise ConfigError(f"unknown room {name!r}; the shipped rooms are {sorted(ROOMS)}") from None
+
+    @classmethod
+    def from_config(cls, cfg: RoomLayout | Mapping[str, Any] | None, room: str = "paper") -> RoomLayout:
+        """A layout from ``None`` (the shipped ``room``), a layout, or a mapping of fields.
+
+        A mapping's fields replace the ``room``'s; a field given as ``None``
+        keeps the room's value, so ``{"light": (850, 300)}`` is the room with
+        its lamp moved.
+        """
         if cfg is None:
-            return default_layout()
+            return cls.named(room)
         if isinstance(cfg, RoomLayout):
             return cfg
         if isinstance(cfg, Mapping) or hasattr(cfg, "items"):
-            return cls(**{str(k): v for k, v in dict(cfg.items()).items()})
+            base = cls.named(room)
+            fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
+            given = {str(k): v for k, v in dict(cfg.items()).items()}
+            unknown = sorted(set(given) - set(fields))
+            if unknown:
+                raise ConfigError(f"unknown layout field(s) {unknown}; a layout has {sorted(fields)}")
+            fields.update({k: v for k, v in given.items() if v is not None})
+            return cls(**fields)
         raise ConfigError(f"layout must be a RoomLayout, a mapping of its fields or None, got {type(cfg).__name__}")
 
 
-def default_layout() -> RoomLayout:
-    """A room in the spirit of the seed paper's Figure 1.
+def paper_layout() -> RoomLayout:
+    """The room of the paper experiment, the default (its derivation: the Khepera tutorial).
+
+    1000 x 600 mm, the lamp at (850, 300) in the east third; a pillar in the
+    middle of the room between the lamp and the west-side start, and two
+    stubs from the north and south walls.  Starts 700-776 mm from the lamp:
+    the south-west and north-west corners facing east, and the middle of the
+    west side facing west (away from the lamp), whose straight line to the
+    lamp the pillar blocks.
+    """
+    return RoomLayout(
+        width=1000.0,
+        height=600.0,
+        boxes=(
+            (420.0, 220.0, 500.0, 380.0),  # pillar between the west-side start and the lamp
+            (620.0, 440.0, 700.0, 600.0),  # stub from the north wall
+            (620.0, 0.0, 700.0, 160.0),  # stub from the south wall
+        ),
+        light=(850.0, 300.0),
+        starts=((100.0, 100.0, 0), (100.0, 500.0, 0), (150.0, 300.0, 2)),
+    )
+
+
+def shadow_layout() -> RoomLayout:
+    """The hard room: its west third in shadow, so it is exploration-bound at the paper's budget.
 
     1000 x 600 mm, the lamp near the north-east corner at (880, 480), four
     boxes between it and the three evaluation starts: the south-west corner
     facing east, the north-west corner facing east, and the middle of the
-    west side facing west (away from the lamp).  Every start reaches the
-    lamp's neighbourhood in about 50 actions around the boxes.
+    west side facing west (away from the lamp).  The pillar shades the west
+    third (no pose in start 1's region gets any light) and the shortest
+    paths to the lamp run 12-26 of their 36-44 steps in the dark.
     """
     return RoomLayout(
         width=1000.0,
@@ -203,6 +272,15 @@ def default_layout() -> RoomLayout:
         light=(880.0, 480.0),
         starts=((80.0, 80.0, 0), (80.0, 520.0, 0), (130.0, 270.0, 2)),
     )
+
+
+#: The shipped rooms by name (``env.room=<name>``).
+ROOMS: dict[str, Callable[[], RoomLayout]] = {"paper": paper_layout, "shadow": shadow_layout}
+
+
+def default_layout() -> RoomLayout:
+    """The default room, ``"paper"`` (:func:`paper_layout`)."""
+    return paper_layout()
 
 
 # ---------------------------------------------------------------- helpers
