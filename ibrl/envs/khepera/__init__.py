@@ -4,7 +4,7 @@ Modules, one idea each: :mod:`.layout` (the room as a validated dataclass),
 :mod:`.physics` (pymunk motion), :mod:`.sensors` (IR proximity and light),
 :mod:`.env` (the gymnasium env), :mod:`.render` (rgb_array frames),
 :mod:`.plot` (Figure-2-style path plots), :mod:`.planning` (shortest action
-sequences through a layout, to check that a layout is solvable),
+sequences and the gamma-optimal policy through a room: oracle references),
 :mod:`.behaviours` (the reflex avoidance and phototaxis layers, which know
 the sensor indices and action codes), :mod:`.figures` (the evaluation
 figures, registered for the env here).
@@ -20,8 +20,11 @@ from ibrl.envs.khepera.layout import (
     ORIENTATION_NAMES,
     ROBOT_DIAMETER,
     ROBOT_RADIUS,
+    ROOMS,
     RoomLayout,
     default_layout,
+    paper_layout,
+    shadow_layout,
 )
 from ibrl.envs.khepera.plot import plot_paths
 from ibrl.envs.khepera.sensors import BRIGHT, DARK, FRONT_SENSORS, SENSOR_ANGLES_DEG
@@ -35,6 +38,9 @@ __all__ = [
     "Phototaxis",
     "RoomLayout",
     "default_layout",
+    "paper_layout",
+    "shadow_layout",
+    "ROOMS",
     "plot_paths",
     "FORWARD",
     "TURN_RIGHT",
