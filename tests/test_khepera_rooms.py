@@ -165,3 +165,19 @@ def test_ibrl_plan_command_writes_the_plan(tmp_path, capsys):
     assert len(plan_json["paths"][0]["actions"]) == EVAL_STEPS
     assert main(["--out", str(tmp_path), "env=tiger"]) == 1  # not a Khepera room: one clear line, exit 1
     assert "has no layout" in capsys.readouterr().err
+
+
+def test_dance_turns_split_at_the_end_and_on_the_way():
+    from ibrl.core.evaluation import EvalEpisode
+    from ibrl.envs.khepera import TURN_LEFT as L, TURN_RIGHT as R, FORWARD as F
+    from ibrl.envs.khepera.figures import KheperaFigures
+
+    # dance at (0, 0), walk forward to (27.5, 0), dance again there until the end
+    actions = [L, R, L, R, F, R, L, R]
+    xs = [0.0] * 5 + [27.5] * 4  # the position after each action (infos[0] is the reset)
+    ep = EvalEpisode(actions=actions, rewards=[0.0] * len(actions),
+                     infos=[{"position": (x, 0.0), "distance_to_light": 100.0, "collision": False} for x in xs],
+                     layers=["learner"] * len(actions))
+    fig = KheperaFigures().figures(None, [ep])
+    assert fig["dance_turns"] == 3  # LRL, RLR at the start; RLR at the end
+    assert fig["dance_turns_at_end"] == 1 and fig["dance_turns_on_way"] == 2

@@ -26,7 +26,10 @@ class KheperaFigures:
     Per start ``k``: ``final_distance_mm_<k>``, ``min_distance_mm_<k>``,
     ``mean_light_<k>`` (mean reward = light reception), ``dance_turns_<k>``;
     and over the starts: their means, ``collisions``, ``reflex_activations``,
-    ``dance_turns`` (sum) and ``starts_reached`` (final distance within
+    ``dance_turns`` (sum), split into ``dance_turns_at_end`` (reversals made
+    where the episode ends, within 1 mm of the final position: the paper's
+    dance by the lamp, or a robot stuck) and ``dance_turns_on_way`` (the
+    rest), and ``starts_reached`` (final distance within
     ``reach_radius_mm``; the config's ``eval.figures.reach_radius_mm``).
 
     Raises
@@ -45,13 +48,14 @@ class KheperaFigures:
 
     def figures(self, env: Any, episodes: Sequence[EvalEpisode]) -> dict[str, float]:
         out: dict[str, float] = {}
-        finals, minima, lights, dances = [], [], [], []
+        finals, minima, lights, dances, at_end = [], [], [], [], 0
         for k, ep in enumerate(episodes):
             dist = [float(i["distance_to_light"]) for i in ep.infos]
             finals.append(dist[-1])
             minima.append(min(dist))
             lights.append(float(np.mean(ep.rewards)) if ep.rewards else math.nan)
             dances.append(dance_turns(ep.actions, TURN_LEFT, TURN_RIGHT))
+            at_end += _dance_turns_at(ep, ep.infos[-1]["position"])
             out[f"final_distance_mm_{k}"] = finals[-1]
             out[f"min_distance_mm_{k}"] = minima[-1]
             out[f"mean_light_{k}"] = lights[-1]
@@ -64,6 +68,8 @@ class KheperaFigures:
             collisions=int(sum(e.collisions for e in episodes)),
             reflex_activations=int(sum(e.overrides for e in episodes)),
             dance_turns=int(sum(dances)),
+            dance_turns_at_end=int(at_end),
+            dance_turns_on_way=int(sum(dances) - at_end),
             starts_reached=int(sum(d <= radius for d in finals)),
             reach_radius_mm=radius,
         )
@@ -77,3 +83,18 @@ class KheperaFigures:
         target = Path(out_dir) / "paths.png"
         plot_paths(env.unwrapped.layout, paths, target, title=title, labels=labels)
         return [target]
+
+
+def _dance_turns_at(ep: EvalEpisode, position: Sequence[float], tolerance_mm: float = 1.0) -> int:
+    """The reversals of :func:`dance_turns` made within ``tolerance_mm`` of ``position``.
+
+    A reversal is the actions ``k, k+1, k+2``; turns do not move the robot,
+    so it is made where the robot stands after action ``k`` (``infos[k+1]``).
+    """
+    a, x, y = ep.actions, float(position[0]), float(position[1])
+    count = 0
+    for k in range(len(a) - 2):
+        if (a[k], a[k + 1], a[k + 2]) in ((TURN_LEFT, TURN_RIGHT, TURN_LEFT), (TURN_RIGHT, TURN_LEFT, TURN_RIGHT)):
+            px, py = ep.infos[k + 1]["position"]
+            count += math.hypot(px - x, py - y) <= tolerance_mm
+    return count
