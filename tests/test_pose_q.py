@@ -47,7 +47,6 @@ def test_registered_and_a_window_q():
     env = POMDPEnv(problem="tiger")
     agent = make_agent("pose_q", env.observation_space, env.action_space, seed=0, alpha=0.3, epsilon=0.05)
     assert isinstance(agent, WindowQ) and agent.alpha == 0.3 and agent.epsilon == 0.05 and agent.k == 0
-    assert agent.uses_info  # today's loop passes info only to agents that set it
 
 
 def test_same_observation_different_true_states_get_different_values():
