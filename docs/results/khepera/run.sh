@@ -3,7 +3,7 @@
 # `ibrl` runs) in the paper room and in the shadow room, for the learners, the baselines and the
 # pose_q oracle, seeds 0-9, as Hydra multiruns on the joblib launcher; then ibrl-report per room
 # and the gamma-optimal reference (ibrl-plan).  Run from the repository root:
-#     bash docs/results/khepera/run.sh        # 190 runs, ~20 CPU-minutes, 2 jobs at a time
+#     bash docs/results/khepera/run.sh        # 210 runs, ~25 CPU-minutes, 2 jobs at a time
 # IBRL / IBRL_REPORT / IBRL_PLAN / SWEEP / JOBS override the commands, the sweep folder and the
 # parallelism.  The settings of the variants were chosen on seeds 100-109 (README.md).
 set -euo pipefail
@@ -19,8 +19,9 @@ COMMON=("seed=range(10)" hydra/launcher=joblib hydra.launcher.n_jobs="$JOBS" tra
 # name | overrides (one multirun each; the name is the sweep subfolder)
 VARIANTS=(
   "wnnm|agent=wnnm"
+  "wnnm_novelty_replay|agent=wnnm policy=novelty policy.beta=0.5 update=wnnm_replay update.sweeps=3 update.gamma=0.8"
   "wnnm_novelty|agent=wnnm policy=novelty policy.beta=0.5 update.gamma=0.8"
-  "wnnm_replay|agent=wnnm update=wnnm_replay update.sweeps=1"
+  "wnnm_replay|agent=wnnm update=wnnm_replay update.sweeps=3 update.gamma=0.8"
   "nsm|agent=nsm"
   "nsm_novelty|agent=nsm policy=novelty policy.beta=0.5"
   "tabular_q|agent=tabular_q"
@@ -46,6 +47,7 @@ for room in paper shadow; do
   "$IBRL_PLAN" env.room="$room" --out "$OUT/plan/$room"
 done
 
-# Figure-2-style plots: WNNM with the novelty bonus, seed 0, in each room
-cp "$SWEEP/paper/wnnm_novelty/0/paths.png" "$OUT/paper/paths.png"
-cp "$SWEEP/shadow/wnnm_novelty/0/paths.png" "$OUT/shadow/paths.png"
+# Figure-2-style plots, seed 0: WNNM with the novelty bonus and replay in each room, plain WNNM in the paper room
+cp "$SWEEP/paper/wnnm/0/paths.png" "$OUT/paper/paths_wnnm.png"
+cp "$SWEEP/paper/wnnm_novelty_replay/0/paths.png" "$OUT/paper/paths.png"
+cp "$SWEEP/shadow/wnnm_novelty_replay/0/paths.png" "$OUT/shadow/paths.png"
