@@ -58,13 +58,14 @@ def run_episodes(agent, env, n_episodes: int, seed: int = 0) -> list[float]:
 
 
 # The checker's own generators: small alphabets, so histories repeat.
+from ibrl.core.check import CheckSettings  # noqa: E402
 from ibrl.core.check import _feed as feed  # noqa: E402
-from ibrl.core.check import _random_stream as _stream  # noqa: E402
 
 
 def random_stream(rng, n_steps: int, n_features: int, n_actions: int, alphabet: int, episode_every: int = 50):
     """(action or None, features, reward) triples with small alphabets, so histories repeat."""
-    return _stream(rng, n_steps, n_features, n_actions, episode_every, alphabet)
+    settings = CheckSettings(n_features=n_features, n_actions=n_actions, alphabet=alphabet)
+    return settings.stream(rng, n_steps, episode_every)
 
 
 #: A valid two-state, two-action .POMDP (a tiger without the tiger's rewards), which the

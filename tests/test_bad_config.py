@@ -106,7 +106,7 @@ CASES = [
     (["agent=window_q", "agent.epsilon=7"], r"epsilon must be in \[0, 1\]"),
     (["policy=softmax", "policy.temperature=0"], r"temperature must be a positive number"),
     (["agent.capacity=1"], r"capacity must be >= 2 or None, got 1"),
-    (["metric.base_weight=-1"], r"base_weight and local_weight must be >= 0"),
+    (["metric.base_weight=-1"], r"base_weight must be a finite number >= 0"),
     (["agent=instance", "metric=rbf", "metric.bandwidth=0"], r"bandwidth must be a positive number"),
     (["agent.selector.pool=nearest"], r"pool must be 'global' or 'per_action'"),
     (["update.weights=mean"], r"weights must be 'max', 'sum' or 'raw'"),

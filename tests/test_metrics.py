@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ibrl.core import ConfigError, InstanceChain, MetricStateError, check_metric
-from ibrl.core.check import MetricCheckError
-from ibrl.metrics import METRICS, HammingMetric, NSMMetric, RBFMetric, WNNMMetric, make_metric
+from ibrl.core import ConfigError, InstanceChain, Metric, MetricStateError, check_metric
+from ibrl.core.check import CHECKS, MetricCheckError, metric_checks, parametrize_with_checks
+from ibrl.metrics import METRICS, HammingMetric, HistoryMetric, NSMMetric, RBFMetric, WNNMMetric, make_metric
 from tests.helpers import feed, random_stream
 
 ALL = [
@@ -22,9 +22,22 @@ ALL = [
 ]
 
 
-@pytest.mark.parametrize("metric", ALL, ids=repr)
-def test_check_metric_passes_for_builtin_metrics(metric):
-    check_metric(metric, n_steps=160, seeds=(0, 1))
+@parametrize_with_checks(ALL, n_steps=160, seeds=(0, 1))
+def test_builtin_metrics_pass_every_check(metric, check):
+    check(metric)
+
+
+def test_metric_checks_are_named_and_complete():
+    names = [name for name, _ in metric_checks(NSMMetric())]
+    assert names == [check.__name__ for check in CHECKS] and len(set(names)) == len(names)
+    assert {"check_fast_path_equals_reference", "check_episode_boundaries", "check_eviction",
+            "check_sparse_equals_dense", "check_scores_dtype_shape", "check_determinism"} <= set(names)
+
+
+def test_builtin_metrics_satisfy_the_protocol():
+    for metric in ALL:
+        assert isinstance(metric, Metric) and isinstance(metric, HistoryMetric)
+        assert metric.validate() is None and isinstance(metric.include_current, bool)
 
 
 def chains(stream, n_features, capacity=None, levels=None):
@@ -128,16 +141,22 @@ def test_wnnm_needs_global_features():
     assert WNNMMetric(global_features=[1]).scores(chain).tolist() == [0.0]
 
 
-@pytest.mark.parametrize("metric, message", [
-    (RBFMetric(bandwidth=0.0), "bandwidth"), (RBFMetric(decay=1.0), "decay"),
-    (WNNMMetric(base_weight=-1.0, global_features=[0]), "base_weight"),
+@pytest.mark.parametrize("cls, params, message", [
+    (RBFMetric, {"bandwidth": 0.0}, "rbf: bandwidth must be a positive number, got 0.0"),
+    (RBFMetric, {"bandwidth": float("inf")}, "bandwidth"),
+    (RBFMetric, {"decay": 1.0}, r"decay must be a number in \[0, 1\), got 1.0"),
+    (HammingMetric, {"decay": -0.1}, "decay"),
+    (HammingMetric, {"match_action": "yes"}, "match_action must be True or False"),
+    (WNNMMetric, {"base_weight": -1.0}, "wnnm: base_weight must be a finite number >= 0"),
+    (WNNMMetric, {"local_weight": float("nan")}, "local_weight"),
+    (WNNMMetric, {"global_features": [0, -1]}, "global_features must be None or a list of feature indices"),
+    (WNNMMetric, {"global_features": 3}, "global_features"),
+    (NSMMetric, {"match_reward": None}, "match_reward must be True or False"),
+    (NSMMetric, {"include_current": 1}, "include_current must be True or False, got 1"),
 ])
-def test_bad_parameters_raise(metric, message):
-    chain = InstanceChain(1, 2)
-    chain.begin_episode([0.0])
-    chain.append(0, [0.0], 0.0)
+def test_bad_parameters_raise_at_construction(cls, params, message):
     with pytest.raises(ConfigError, match=message):
-        metric.scores(chain)
+        cls(**params)
 
 
 def test_registry_names_and_unknown_name():
@@ -165,9 +184,101 @@ class _Broken(NSMMetric):
         return super().scores(chain) + (np.arange(max(len(chain) - 1, 0)) == 0)
 
 
-def test_check_metric_catches_a_wrong_metric():
-    with pytest.raises(MetricCheckError, match="differs from reference|sparse_scores"):
+def test_check_metric_catches_a_wrong_metric_and_names_the_check():
+    with pytest.raises(MetricCheckError, match=r"^check_\w+ failed: .*(differs from reference|sparse_scores)"):
         check_metric(_Broken())
+
+
+class _Forgetful(NSMMetric):
+    """Drops the carry on the fast path: the reference check must name it."""
+
+    def advance(self, chain, t, prev_ids, prev_scores):
+        ids, vals = super().advance(chain, t, prev_ids, prev_scores)
+        return ids, np.ones(ids.shape[0])
+
+
+class _Unsorted(NSMMetric):
+    """Returns its ids in descending order."""
+
+    def advance(self, chain, t, prev_ids, prev_scores):
+        ids, vals = super().advance(chain, t, prev_ids, prev_scores)
+        return ids[::-1].copy(), vals[::-1].copy()
+
+
+class _Crossing(HistoryMetric):
+    """Matches on features alone and carries across episode starts, fast path and reference alike."""
+
+    def advance(self, chain, t, prev_ids, prev_scores):
+        ids = np.arange(chain.start, t, dtype=np.int64)
+        same = (chain.features_buf[chain.slot_of(ids)] == chain.features_buf[chain.slot_of(t)]).all(axis=1)
+        ids = ids[same]
+        carry = dict(zip(prev_ids.tolist(), prev_scores.tolist()))
+        return ids, np.array([1.0 + carry.get(i - 1, 0.0) for i in ids.tolist()])
+
+    def reference_score(self, chain, i, t):
+        total = 0.0
+        while i >= chain.start and np.array_equal(chain.get(i).features, chain.get(t).features):
+            total, i, t = total + 1.0, i - 1, t - 1
+        return total
+
+
+@pytest.mark.parametrize("metric, failing", [
+    (_Forgetful(), "check_fast_path_equals_reference"),
+    (_Unsorted(), "check_advance_output"),
+    (_Crossing(), "check_episode_boundaries"),
+])
+def test_each_check_catches_its_bug(metric, failing):
+    results = {}
+    for name, check in metric_checks(metric, n_steps=120, seeds=(0,)):
+        try:
+            check(metric)
+            results[name] = None
+        except MetricCheckError as err:
+            results[name] = str(err)
+    assert results[failing] is not None, results
+
+
+def test_a_metric_must_implement_the_abstract_methods():
+    class Half(HistoryMetric):
+        def advance(self, chain, t, prev_ids, prev_scores):
+            return prev_ids, prev_scores
+
+    with pytest.raises(TypeError, match="reference_score"):
+        Half()
+
+
+def test_a_metric_needs_no_private_attribute():
+    """The public contract alone: advance returns (ids, scores), reference_score walks back."""
+
+    class SameAction(HistoryMetric):
+        """d(i, t) = 1 + d(i-1, t-1) while the actions agree (observations ignored)."""
+
+        def __init__(self, include_current: bool = True):
+            self.include_current = include_current
+
+        def advance(self, chain, t, prev_ids, prev_scores):
+            ids = np.arange(chain.start, t, dtype=np.int64)
+            a = chain.actions_buf[chain.slot_of(ids)]
+            keep = a == chain.actions_buf[chain.slot_of(t)]
+            ids = ids[keep]
+            vals = np.ones(ids.shape[0])
+            if not chain.is_episode_start(t):
+                carry = dict(zip(prev_ids.tolist(), prev_scores.tolist()))
+                vals += [carry.get(i - 1, 0.0) for i in ids.tolist()]
+            return ids, vals
+
+        def reference_score(self, chain, i, t):
+            total = 0.0
+            while i >= chain.start and chain.get(i).action == chain.get(t).action:
+                total += 1.0
+                if chain.is_episode_start(i) or chain.is_episode_start(t):
+                    break
+                i, t = i - 1, t - 1
+            return total
+
+    for include_current in (True, False):
+        check_metric(SameAction(include_current=include_current), n_steps=120, seeds=(0, 1))
+    assert SameAction().get_params() == {"include_current": True}
 
 
 def test_hard_match_memory_stays_bounded_with_capacity():

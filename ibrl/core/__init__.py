@@ -5,7 +5,7 @@ Depends on numpy only.
 
 from ibrl.core.arbiter import LEARNER, Arbiter, Decision
 from ibrl.core.chain import Instance, InstanceChain
-from ibrl.core.check import MetricCheckError, check_metric
+from ibrl.core.check import MetricCheckError, check_metric, metric_checks, parametrize_with_checks
 from ibrl.core.encoders import Encoder, global_features_of, make_encoder, mark_global_features
 from ibrl.core.errors import (
     ChainFormatError,
@@ -27,5 +27,6 @@ __all__ = [
     "IbrlError", "Instance", "InstanceChain", "InvalidInstanceError", "Metric", "MetricCheckError",
     "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy",
     "Registry", "Selector", "UnknownNameError", "UpdateRule",
-    "check_metric", "global_features_of", "make_encoder", "mark_global_features",
+    "check_metric", "global_features_of", "make_encoder", "mark_global_features", "metric_checks",
+    "parametrize_with_checks",
 ]

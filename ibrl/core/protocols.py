@@ -29,8 +29,30 @@ class Metric(Protocol):
     entries only, positions ascending and indexing the array ``scores`` would
     return.  ``reference_scores(chain)`` computes the same vector by the
     brute-force recursion, walking histories back (used by tests and
-    :func:`ibrl.core.check_metric`).
+    :func:`ibrl.core.check_metric`).  ``include_current`` says which reading
+    of the match is scored, ``validate()`` checks the parameters.
+
+    The easy way to implement it is to subclass
+    :class:`ibrl.metrics.HistoryMetric` and write its two abstract methods,
+    ``advance`` (one step of the recurrence) and ``reference_score`` (one
+    pair, the slow way); :func:`ibrl.core.check_metric` proves a metric
+    conforms.
     """
+
+    #: ``True``: the newest observation takes part in the match, ``d(i, t)``.
+    #: ``False``: the paper's literal indices, ``d'(i, t) = d(i-1, t-1)``
+    #: (0 where ``i`` or ``t`` opens an episode).
+    include_current: bool
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first invalid parameter; return None if all are valid.
+
+        Metrics built on :class:`ibrl.metrics.HistoryMetric` run it at
+        construction; agents call it again when they are built.  Checks that
+        need a chain (e.g. feature indices against its width) happen when
+        the metric first meets the chain, and raise ConfigError too.
+        """
+        ...
 
     def scores(self, chain: InstanceChain) -> np.ndarray:
         """Score every held instance but the newest against the newest.
@@ -56,7 +78,8 @@ class Metric(Protocol):
             If instances the metric never saw were already evicted from a
             chain with a capacity (call it after every append).
         ConfigError
-            On first use, if the metric's parameters are invalid.
+            On first use with a chain, if the metric's parameters do not fit
+            it (invalid parameters raise at construction, from ``validate``).
         """
         ...
 

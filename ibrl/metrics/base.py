@@ -1,23 +1,44 @@
-"""The shared machinery of history metrics: incremental state and the two readings.
+"""The public contract of history metrics, and the bookkeeping every metric shares.
 
 Every metric scores each stored instance ``i < t`` against the newest
-instance ``t`` by a shift recurrence (DESIGN §3)::
+instance ``t`` by a shift recurrence::
 
     d_t[i] = cond(i, t) * (w(i, t) + d_{t-1}[i-1])
 
 with ``d_{t-1}[i-1]`` taken as 0 when ``i`` or ``t`` opens its episode.
-Subclasses implement :meth:`HistoryMetric._advance` (one step of the
-recurrence) and :meth:`HistoryMetric._walk` (the same score computed the
-slow way, walking the two histories back) and get:
 
-* ``scores`` / ``sparse_scores``: the fast path, brought up to date lazily
-  (every instance appended since the last call is processed in order);
-* ``reference_scores``: the brute-force recursion, for tests;
+What a metric author writes
+---------------------------
+Subclass :class:`HistoryMetric`; ``__init__`` only stores its arguments
+under their own names, and two methods are abstract:
+
+* :meth:`HistoryMetric.advance` ``(chain, t, prev_ids, prev_scores) ->
+  (ids, scores)``: one step of the recurrence, from ``d_{t-1}`` (the
+  previous step's return value) to ``d_t``;
+* :meth:`HistoryMetric.reference_score` ``(chain, i, t) -> float``: the same
+  ``d(i, t)`` the slow way, walking both histories back; the reference the
+  fast path is checked against.
+
+Optional: :meth:`HistoryMetric.validate` (parameter checks, run at
+construction), :meth:`HistoryMetric.start_chain` (per-chain state) and
+:meth:`HistoryMetric.scores_are_positive` (a speed hint).
+
+What the base does
+------------------
+* ``scores`` / ``sparse_scores``: brings the metric up to date lazily (every
+  instance appended since the last call goes through ``advance``, in order)
+  and keeps ``d_t`` and ``d_{t-1}``;
+* ``reference_scores``: the brute-force vector, from ``reference_score``;
 * the ``include_current`` switch.  ``True`` (default): the newest
   observation takes part in the match, ``d(i, t)`` as above.  ``False``: the
   paper's literal indices, ``d'(i, t) = d(i-1, t-1)`` (0 if ``i`` or ``t``
   opens an episode): the match is on the histories *leading to* the two
-  instances.
+  instances.  ``advance`` and ``reference_score`` always compute ``d``; the
+  base derives ``d'``;
+* validation at construction: calling the class runs ``__init__`` and then
+  ``validate()``, so a bad parameter raises ConfigError when the metric is
+  built (a check that needs the chain, such as wnnm's global features, runs
+  in ``start_chain``).
 
 Eviction.  On a chain with a ``capacity``, the oldest instances leave the
 candidate set, but what was already folded into the running scores of the
@@ -33,44 +54,137 @@ window as the whole history.
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
 
-from ibrl.core.errors import MetricStateError
+from ibrl.core.errors import ConfigError, MetricStateError
 from ibrl.core.params import Params
 
 _EMPTY_IDS = np.empty(0, dtype=np.int64)
 _EMPTY_VALS = np.empty(0, dtype=np.float64)
 
 
-class HistoryMetric(Params):
-    """Base class: lazily synchronised incremental scores plus a brute-force reference."""
+def _check_flag(metric, name: str) -> None:
+    """ConfigError naming ``name`` unless the metric's parameter ``name`` is a bool."""
+    value = getattr(metric, name)
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{type(metric).__name__}: {name} must be True or False, got {value!r}")
 
-    #: subclasses that compute every candidate (dense O(N) step) say so
-    dense: bool = False
 
-    def _reset(self, chain) -> None:
+def _is_number(value) -> bool:
+    """Whether ``value`` is a real number (bools are not)."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+class _ValidatedAtConstruction(abc.ABCMeta):
+    """Calling a metric class runs ``__init__`` (which only stores) and then ``validate()``."""
+
+    def __call__(cls, *args, **kwargs):
+        metric = super().__call__(*args, **kwargs)
+        metric.validate()
+        return metric
+
+
+class HistoryMetric(Params, metaclass=_ValidatedAtConstruction):
+    """Base class of history metrics: implement :meth:`advance` and :meth:`reference_score`.
+
+    It provides the :class:`~ibrl.core.Metric` protocol (``scores``,
+    ``sparse_scores``, ``reference_scores``, ``validate``,
+    ``include_current``) plus ``get_params``/``clone``/``repr`` from the
+    constructor's signature.  A metric keeps incremental state for one chain
+    at a time; handed another chain (or one that was cleared), it starts
+    over, calling :meth:`start_chain` first.
+    """
+
+    #: Whether the newest observation takes part in the match (``d``) or the
+    #: paper's literal indices are read (``d'(i, t) = d(i-1, t-1)``).  Every
+    #: built-in metric takes it as a constructor argument; a subclass that
+    #: does not gets this default.
+    include_current: bool = True
+
+    # ------------------------------------------------------------ contract
+    def validate(self) -> None:
+        """Raise ConfigError naming the first invalid parameter; return None if all are valid.
+
+        Called right after ``__init__`` (so every metric is valid once
+        built) and again by agents at construction.  Override it to check
+        your own parameters and call ``super().validate()``.
+        """
+        _check_flag(self, "include_current")
+
+    def start_chain(self, chain) -> None:
+        """Drop per-chain state before the first :meth:`advance` on ``chain``; default: nothing.
+
+        Override it to allocate scratch buffers or indexes, or to check the
+        parameters against the chain (raise ConfigError naming the
+        parameter).  ``chain.start`` may be > 0 (a window of an evicting
+        chain); the first ``advance`` is then at ``t = chain.start``.
+        """
+
+    @abc.abstractmethod
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step of the recurrence: ``d_t`` from ``d_{t-1}``.
+
+        Parameters
+        ----------
+        chain:
+            The chain; instance ``t`` is held and so are the candidates
+            ``chain.start .. t - 1``.  Newer instances may be held too (the
+            metric catches up lazily): never read past ``t``.  Read only.
+        t:
+            Time id of the instance being added, ``chain.start <= t <= chain.newest``.
+            Ids increase by 1 from one call to the next.
+        prev_ids, prev_scores:
+            What the previous call returned (``d_{t-1}``; empty arrays on
+            the first call for a chain).  Ids below ``chain.start`` may be
+            among them (they were evicted since): skip them.
+
+        Returns
+        -------
+        ids : np.ndarray
+            int64, strictly ascending time ids in ``chain.start .. t - 1``:
+            the candidates with a score (zeros allowed; ids left out score 0).
+        scores : np.ndarray
+            float64, same shape, finite and >= 0: ``d(i, t)`` for each id,
+            with no carry when ``i`` or ``t`` opens an episode
+            (``chain.is_episode_start``).
+
+        The base keeps the returned arrays as ``d_t`` and hands them back as
+        ``prev_ids``/``prev_scores`` on the next call; do not modify them
+        afterwards.
+        """
+
+    @abc.abstractmethod
+    def reference_score(self, chain, i: int, t: int) -> float:
+        """``d(i, t)`` by the recursion as written, walking both histories back (slow, stateless).
+
+        ``chain.start <= i < t <= chain.newest``; never walk below
+        ``chain.start`` (a window of an evicting chain is the whole
+        history).  Write it as plainly as the definition: it is what
+        :meth:`advance` is proved equal to.
+        """
+
+    def scores_are_positive(self) -> bool:
+        """Speed hint: True if every score :meth:`advance` returns is > 0 (skips a zero filter).
+
+        Default False (always correct).  Return True only if it holds for
+        these parameters.
+        """
+        return False
+
+    # ------------------------------------------------------------ fast path
+    def _restart(self, chain) -> None:
         self._uid = chain.uid
         self._t = chain.start - 1
         self._seen_any = False
         self._cur_ids, self._cur_vals = _EMPTY_IDS, _EMPTY_VALS
         self._prev_ids, self._prev_vals = _EMPTY_IDS, _EMPTY_VALS
-        self._reset_state(chain)
+        self.start_chain(chain)
 
-    def _reset_state(self, chain) -> None:  # pragma: no cover - subclasses override
-        pass
-
-    def _advance(self, chain, u: int, floor: int) -> None:  # pragma: no cover - abstract
-        """Process instance ``u``: set ``_cur_ids``/``_cur_vals`` to ``d_u`` on candidates >= floor."""
-        raise NotImplementedError
-
-    def _walk(self, chain, i: int, t: int) -> float:  # pragma: no cover - abstract
-        """``d(i, t)`` (include_current reading) by walking both histories back, not below ``chain.start``."""
-        raise NotImplementedError
-
-    # ------------------------------------------------------------ fast path
     def _sync(self, chain) -> None:
         if getattr(self, "_uid", None) != chain.uid or self._t >= chain.end:
-            self._reset(chain)
+            self._restart(chain)
         if self._t == chain.newest:
             return
         if chain.capacity is not None and self._seen_any:
@@ -82,10 +196,10 @@ class HistoryMetric(Params):
                     f"chain now holds {chain.start}..{chain.newest}); call scores()/sparse_scores() "
                     "after every append, or use a fresh metric"
                 )
-        floor = chain.start
+        advance = self.advance
         for u in range(self._t + 1, chain.end):
             self._prev_ids, self._prev_vals = self._cur_ids, self._cur_vals
-            self._advance(chain, u, floor)
+            self._cur_ids, self._cur_vals = advance(chain, u, self._prev_ids, self._prev_vals)
             self._t = u
         self._seen_any = True
 
@@ -98,15 +212,11 @@ class HistoryMetric(Params):
             ids, vals = self._cur_ids, self._cur_vals
         else:
             ids, vals = self._shifted(chain)
-        if not self._positive():
+        if not self.scores_are_positive():
             nz = vals > 0
             if not nz.all():
                 ids, vals = ids[nz], vals[nz]
         return (ids - chain.start if chain.start else ids), vals
-
-    def _positive(self) -> bool:
-        """Whether every stored candidate score is known to be > 0 (skips a filter)."""
-        return False
 
     def _shifted(self, chain) -> tuple[np.ndarray, np.ndarray]:
         """``d'(i, t) = d_{t-1}(i-1)``, zero where ``i`` or ``t`` opens an episode."""
@@ -120,10 +230,9 @@ class HistoryMetric(Params):
     def scores(self, chain) -> np.ndarray:
         """Dense float64 vector of length ``len(chain) - 1``: entry ``j`` is ``d(chain.start + j, newest)``.
 
-        A metric keeps incremental state for one chain at a time (handed
-        another chain, it starts over).  Raises :class:`MetricStateError` if
-        it fell behind an evicting chain, :class:`ConfigError` (on first use)
-        if its parameters are invalid.
+        Raises :class:`MetricStateError` if the metric fell behind an
+        evicting chain, :class:`ConfigError` (from :meth:`start_chain`) if
+        its parameters do not fit the chain.
         """
         out = np.zeros(max(len(chain) - 1, 0), dtype=np.float64)
         pos, vals = self.sparse_scores(chain)
@@ -132,12 +241,12 @@ class HistoryMetric(Params):
 
     # ------------------------------------------------------------- reference
     def reference_scores(self, chain) -> np.ndarray:
-        """The same vector as :meth:`scores`, by the recursion as written (slow; for tests)."""
+        """The same vector as :meth:`scores`, from :meth:`reference_score` (slow; keeps no state)."""
         t = chain.newest
         out = np.zeros(max(len(chain) - 1, 0), dtype=np.float64)
         for j, i in enumerate(range(chain.start, t)):
             if self.include_current:
-                out[j] = self._walk(chain, i, t)
+                out[j] = self.reference_score(chain, i, t)
             elif not (chain.is_episode_start(i) or chain.is_episode_start(t)) and i - 1 >= chain.start:
-                out[j] = self._walk(chain, i - 1, t - 1)
+                out[j] = self.reference_score(chain, i - 1, t - 1)
         return out

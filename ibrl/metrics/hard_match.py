@@ -16,44 +16,56 @@ the newest instance opens one".
 
 from __future__ import annotations
 
+import abc
+import math
 from typing import Sequence
 
 import numpy as np
 
 from ibrl.core.errors import ConfigError
-from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric
+from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 
 
 class HardMatchMetric(HistoryMetric):
-    """Base of metrics whose ``cond`` is equality of a key; subclasses define the key and ``w``."""
+    """Base of metrics whose ``cond`` is equality of a key: implement the four methods below.
 
-    def _key(self, chain, slot: int):  # pragma: no cover - abstract
-        raise NotImplementedError
+    :meth:`advance` and :meth:`reference_score` are written here once, from
+    the key and ``w`` (fast) and from their plain pair versions (reference).
+    """
 
-    def _weights(self, chain, cand_slots: np.ndarray, slot: int):  # pragma: no cover - abstract
-        """``w(i, t)`` for the candidates (all with the same key as t): scalar or float64 array."""
-        raise NotImplementedError
+    @abc.abstractmethod
+    def key(self, chain, slot: int):
+        """A hashable key of the instance in ``slot``: ``cond(i, t)`` holds iff the keys are equal.
 
-    def _pair_cond(self, chain, si: int, st: int) -> bool:  # pragma: no cover - abstract
-        """``cond(i, t)`` for one pair, written plainly (the reference's own definition)."""
-        raise NotImplementedError
+        It must include the action (so an episode's first instance, action
+        -1, only matches another episode start).
+        """
 
-    def _pair_weight(self, chain, si: int, st: int) -> float:  # pragma: no cover - abstract
-        """``w(i, t)`` for one pair, written plainly (the reference's own definition)."""
-        raise NotImplementedError
+    @abc.abstractmethod
+    def weights(self, chain, cand_slots: np.ndarray, slot: int):
+        """``w(i, t)`` for the candidates in ``cand_slots`` (all with the key of ``slot``): a scalar or float64 array."""
 
-    def _reset_state(self, chain) -> None:
+    @abc.abstractmethod
+    def pair_cond(self, chain, si: int, st: int) -> bool:
+        """``cond(i, t)`` for one pair of slots, written plainly (the reference's own definition)."""
+
+    @abc.abstractmethod
+    def pair_weight(self, chain, si: int, st: int) -> float:
+        """``w(i, t)`` for one pair of slots, written plainly (the reference's own definition)."""
+
+    def start_chain(self, chain) -> None:
         self._index: dict = {}
         self._dense = np.zeros(chain.physical_size, dtype=np.float64)
         self._since_sweep = 0
 
-    def _advance(self, chain, u: int, floor: int) -> None:
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        floor = chain.start
         if self._dense.shape[0] < chain.physical_size:
             grown = np.zeros(chain.physical_size, dtype=np.float64)
             grown[: self._dense.shape[0]] = self._dense
             self._dense = grown
-        s_u = chain.slot_of(u)
-        key = self._key(chain, s_u)
+        s_t = chain.slot_of(t)
+        key = self.key(chain, s_t)
         entry = self._index.get(key)
         if entry is None:
             entry = self._index[key] = [np.empty(4, dtype=np.int64), 0]
@@ -65,11 +77,10 @@ class HardMatchMetric(HistoryMetric):
                 entry[0] = entry[0][lo:].copy() if lo * 2 >= entry[0].shape[0] else entry[0][lo:]
                 entry[1] -= lo
                 cand = entry[0][: entry[1]]
-        prev_ids = self._cur_ids
         if cand.shape[0]:
             cand_slots = chain.slot_of(cand)
-            w = self._weights(chain, cand_slots, s_u)
-            if chain.actions_buf[s_u] != -1:
+            w = self.weights(chain, cand_slots, s_t)
+            if chain.actions_buf[s_t] != -1:
                 vals = self._dense[chain.slot_of(cand - 1)] + w
             else:
                 vals = np.broadcast_to(np.asarray(w, dtype=np.float64), cand.shape).copy()
@@ -80,19 +91,19 @@ class HardMatchMetric(HistoryMetric):
             if prev_ids.shape[0]:
                 self._dense[chain.slot_of(prev_ids)] = 0.0
             vals = _EMPTY_VALS
-        # cand views index memory that later appends never overwrite (they write past n)
-        self._cur_ids, self._cur_vals = cand, vals
         buf, n = entry
         if n == buf.shape[0]:
             grown = np.empty(max(4, 2 * n), dtype=np.int64)
             grown[:n] = buf
             entry[0] = buf = grown
-        buf[n] = u
+        buf[n] = t
         entry[1] = n + 1
         if chain.capacity is not None:
             self._since_sweep += 1
             if self._since_sweep >= chain.capacity:
                 self._sweep(chain.start)
+        # cand views index memory that later appends never overwrite (they write past n)
+        return cand, vals
 
     def _sweep(self, floor: int) -> None:
         """Drop evicted ids from every key (amortised O(1) per step), so memory stays bounded."""
@@ -105,13 +116,13 @@ class HardMatchMetric(HistoryMetric):
             elif lo:
                 self._index[key] = [buf[lo:n].copy(), n - lo]
 
-    def _walk(self, chain, i: int, t: int) -> float:
+    def reference_score(self, chain, i: int, t: int) -> float:
         total = 0.0
         while i >= chain.start:
             si, st = chain.slot_of(i), chain.slot_of(t)
-            if not self._pair_cond(chain, si, st):
+            if not self.pair_cond(chain, si, st):
                 break
-            total += self._pair_weight(chain, si, st)
+            total += self.pair_weight(chain, si, st)
             if chain.actions_buf[si] == -1 or chain.actions_buf[st] == -1:
                 break
             i, t = i - 1, t - 1
@@ -144,25 +155,29 @@ class NSMMetric(HardMatchMetric):
         self.match_reward = match_reward
         self.include_current = include_current
 
-    def _key(self, chain, slot: int):
+    def validate(self) -> None:
+        super().validate()
+        _check_flag(self, "match_reward")
+
+    def key(self, chain, slot: int):
         if self.match_reward:
             return (int(chain.actions_buf[slot]), chain.features_buf[slot].tobytes(), float(chain.rewards_buf[slot]))
         return (int(chain.actions_buf[slot]), chain.features_buf[slot].tobytes())
 
-    def _weights(self, chain, cand_slots, slot):
+    def weights(self, chain, cand_slots, slot):
         return 1.0
 
-    def _pair_weight(self, chain, si, st):
+    def pair_weight(self, chain, si, st):
         return 1.0
 
-    def _pair_cond(self, chain, si, st):
+    def pair_cond(self, chain, si, st):
         return (
             chain.actions_buf[si] == chain.actions_buf[st]
             and all(chain.features_buf[si, f] == chain.features_buf[st, f] for f in range(chain.n_features))
             and (not self.match_reward or chain.rewards_buf[si] == chain.rewards_buf[st])
         )
 
-    def _positive(self) -> bool:
+    def scores_are_positive(self) -> bool:
         return True
 
 
@@ -177,10 +192,12 @@ class WNNMMetric(HardMatchMetric):
     global similarity twice the weight of local similarity, as in the paper.
 
     ``global_features=None`` takes the indices the chain carries (set from
-    the environment's marking); if neither says, ConfigError is raised.
-    ``base_weight``, ``local_weight`` must be >= 0 (ConfigError on first
-    use otherwise); ``match_reward`` (default False) adds reward equality
-    to ``cond``; ``include_current`` as for :class:`NSMMetric`.
+    the environment's marking); if neither says, ConfigError is raised when
+    the metric first meets the chain, as it is for indices outside the
+    chain's features.  ``base_weight``, ``local_weight`` must be finite and
+    >= 0 (ConfigError at construction otherwise); ``match_reward`` (default
+    False) adds reward equality to ``cond``; ``include_current`` as for
+    :class:`NSMMetric`.
     """
 
     def __init__(
@@ -197,16 +214,28 @@ class WNNMMetric(HardMatchMetric):
         self.match_reward = match_reward
         self.include_current = include_current
 
+    def validate(self) -> None:
+        super().validate()
+        _check_flag(self, "match_reward")
+        for name in ("base_weight", "local_weight"):
+            value = getattr(self, name)
+            if not (_is_number(value) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"wnnm: {name} must be a finite number >= 0 (scores are non-negative), got {value!r}")
+        if self.global_features is not None:
+            try:
+                glob = list(self.global_features)
+            except TypeError:
+                glob = None
+            if glob is None or not all(isinstance(g, (int, np.integer)) and not isinstance(g, bool) and g >= 0 for g in glob):
+                raise ConfigError(
+                    f"wnnm: global_features must be None or a list of feature indices >= 0, got {self.global_features!r}"
+                )
+
     def _resolve(self, chain) -> np.ndarray:
-        """The global feature indices for ``chain`` (validated once per chain)."""
+        """The global feature indices for ``chain`` (checked against it once per chain)."""
         cached = getattr(self, "_resolved", None)
         if cached is not None and cached[0] == chain.uid:
             return cached[1]
-        if self.base_weight < 0 or self.local_weight < 0:
-            raise ConfigError(
-                f"wnnm: base_weight and local_weight must be >= 0 (scores are non-negative), "
-                f"got {self.base_weight}, {self.local_weight}"
-            )
         glob = self.global_features if self.global_features is not None else chain.global_features
         if glob is None:
             raise ConfigError(
@@ -221,7 +250,7 @@ class WNNMMetric(HardMatchMetric):
         self._resolved = (chain.uid, idx)
         return idx
 
-    def _reset_state(self, chain) -> None:
+    def start_chain(self, chain) -> None:
         self._global = self._resolve(chain)
         self._global_list = self._global.tolist()
         n = chain.n_features
@@ -240,44 +269,44 @@ class WNNMMetric(HardMatchMetric):
             self._local_list = local
             self._packed = np.zeros(chain.physical_size, dtype=np.uint64)
             self._table = self.base_weight + self.local_weight * np.arange(len(local) + 1, dtype=np.float64)
-        super()._reset_state(chain)
+        super().start_chain(chain)
 
-    def _advance(self, chain, u: int, floor: int) -> None:
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._offsets is not None:
             if self._packed.shape[0] < chain.physical_size:
                 grown = np.zeros(chain.physical_size, dtype=np.uint64)
                 grown[: self._packed.shape[0]] = self._packed
                 self._packed = grown
-            s_u = chain.slot_of(u)
-            row = chain.features_buf[s_u].tolist()  # one call; Python indexing beats fancy indexing here
-            self._packed[s_u] = sum(1 << (o + row[f]) for o, f in zip(self._offsets, self._local_list))
-        super()._advance(chain, u, floor)
+            s_t = chain.slot_of(t)
+            row = chain.features_buf[s_t].tolist()  # one call; Python indexing beats fancy indexing here
+            self._packed[s_t] = sum(1 << (o + row[f]) for o, f in zip(self._offsets, self._local_list))
+        return super().advance(chain, t, prev_ids, prev_scores)
 
-    def _key(self, chain, slot: int):
+    def key(self, chain, slot: int):
         row = chain.features_buf[slot].tolist()
         g = tuple([row[f] for f in self._global_list])
         if self.match_reward:
             return (int(chain.actions_buf[slot]), g, float(chain.rewards_buf[slot]))
         return (int(chain.actions_buf[slot]), g)
 
-    def _weights(self, chain, cand_slots, slot):
+    def weights(self, chain, cand_slots, slot):
         if self._offsets is not None:
             return self._table[np.bitwise_count(self._packed[cand_slots] & self._packed[slot])]
         # global features are equal within a key, so "equal local" = "equal overall" - n_global
         equal = (chain.features_buf[cand_slots] == chain.features_buf[slot]).sum(axis=1) - self._global.shape[0]
         return self.base_weight + self.local_weight * equal
 
-    def _positive(self) -> bool:
+    def scores_are_positive(self) -> bool:
         return self.base_weight > 0
 
-    def _pair_cond(self, chain, si, st):
+    def pair_cond(self, chain, si, st):
         return (
             chain.actions_buf[si] == chain.actions_buf[st]
             and all(chain.features_buf[si, f] == chain.features_buf[st, f] for f in self._resolve(chain).tolist())
             and (not self.match_reward or chain.rewards_buf[si] == chain.rewards_buf[st])
         )
 
-    def _pair_weight(self, chain, si, st):
+    def pair_weight(self, chain, si, st):
         glob = set(self._resolve(chain).tolist())
         equal = sum(
             1
