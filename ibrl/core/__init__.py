@@ -18,6 +18,7 @@ from ibrl.core.errors import (
     UnknownNameError,
 )
 from ibrl.core.params import Params
+from ibrl.core.persistence import load_chain, save_chain
 from ibrl.core.protocols import Agent, Behaviour, Estimator, Metric, Neighbourhood, Policy, Selector, UpdateRule
 from ibrl.core.registry import AGENTS, ENVS, METRICS, UPDATES, Registry
 
@@ -27,6 +28,6 @@ __all__ = [
     "IbrlError", "Instance", "InstanceChain", "InvalidInstanceError", "Metric", "MetricCheckError",
     "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy",
     "Registry", "Selector", "UnknownNameError", "UpdateRule",
-    "check_metric", "global_features_of", "make_encoder", "mark_global_features", "metric_checks",
+    "check_metric", "global_features_of", "load_chain", "save_chain", "make_encoder", "mark_global_features", "metric_checks",
     "parametrize_with_checks",
 ]

@@ -14,6 +14,12 @@ Physical storage is exposed for the hot paths (metrics, selectors, update
 rules): the buffers ``actions_buf``, ``features_buf``, ``rewards_buf``,
 ``episodes_buf``, ``terminal_buf`` and ``q_buf`` are indexed by *slot*,
 ``slot_of(time_id)``.  Only ``q_buf`` may be written by outside code.
+
+The chain's whole state is a plain dict, :meth:`InstanceChain.to_state` /
+:meth:`InstanceChain.from_state` (numpy columns of the held instances plus
+JSON-able scalars); turning it into bytes, with a version and a checksum,
+is :mod:`ibrl.core.persistence`'s business, which imports this module (and
+not the other way round).
 """
 
 from __future__ import annotations
@@ -21,13 +27,28 @@ from __future__ import annotations
 import itertools
 import math
 import operator
-from typing import NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from ibrl.core.errors import ConfigError, InvalidInstanceError
+from ibrl.core.errors import ChainFormatError, ConfigError, InvalidInstanceError
 
 _chain_uids = itertools.count(1)
+
+#: The per-instance columns: state key (and reader method) -> slot-indexed buffer.
+#: The one list of the chain's storage; growth, ``nbytes`` and the state all read it.
+COLUMNS = {
+    "actions": "actions_buf",
+    "features": "features_buf",
+    "rewards": "rewards_buf",
+    "episodes": "episodes_buf",
+    "terminals": "terminal_buf",
+    "q": "q_buf",
+}
+
+#: The scalar fields of :meth:`InstanceChain.to_state`: the constructor's arguments, then the counters.
+_SETTINGS = ("n_features", "n_actions", "capacity", "feature_dtype", "initial_q", "global_features", "feature_levels")
+_COUNTERS = ("start", "end", "n_episodes")
 
 
 def check_action(action, n_actions: int, what: str = "action") -> int:
@@ -134,14 +155,34 @@ class InstanceChain:
         self.start = 0
         self.end = 0
         self.n_episodes = 0
+        self._allocate(self._slots_for(0))
+
+    def _allocate(self, size: int) -> None:
+        """Fresh zeroed buffers of ``size`` slots for every column."""
+        for name, (shape, dtype) in self._column_layout().items():
+            setattr(self, COLUMNS[name], np.zeros((size,) + shape, dtype=dtype))
+
+    def _column_layout(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+        """Per column: the shape of one instance's entry and the dtype."""
         action_dtype = np.int8 if self.n_actions < 127 else np.int16 if self.n_actions < 32767 else np.int32
+        return {
+            "actions": ((), np.dtype(action_dtype)),
+            "features": ((self.n_features,), self.feature_dtype),
+            "rewards": ((), np.dtype(np.float64)),
+            "episodes": ((), np.dtype(np.int32)),
+            "terminals": ((), np.dtype(np.bool_)),
+            "q": ((self.n_actions,), np.dtype(np.float64)),
+        }
+
+    def _slots_for(self, end: int) -> int:
+        """The growth rule: slots allocated once time ids ``0 .. end - 1`` were stored.
+
+        64 to begin with, doubled as needed, never more than ``capacity``.
+        """
         size = 64 if self.capacity is None else min(64, self.capacity)
-        self.actions_buf = np.empty(size, dtype=action_dtype)
-        self.features_buf = np.empty((size, self.n_features), dtype=self.feature_dtype)
-        self.rewards_buf = np.empty(size, dtype=np.float64)
-        self.episodes_buf = np.empty(size, dtype=np.int32)
-        self.terminal_buf = np.zeros(size, dtype=np.bool_)
-        self.q_buf = np.empty((size, self.n_actions), dtype=np.float64)
+        while size < end and (self.capacity is None or size < self.capacity):
+            size = size * 2 if self.capacity is None else min(size * 2, self.capacity)
+        return size
 
     # ------------------------------------------------------------------ size
     def __len__(self) -> int:
@@ -259,10 +300,8 @@ class InstanceChain:
         self.terminal_buf[self.slot_of(self.end - 1)] = True
 
     def _grow(self) -> None:
-        new = self.physical_size * 2
-        if self.capacity is not None:
-            new = min(new, self.capacity)
-        for name in ("actions_buf", "features_buf", "rewards_buf", "episodes_buf", "terminal_buf", "q_buf"):
+        new = self._slots_for(self.physical_size + 1)
+        for name in COLUMNS.values():
             old = getattr(self, name)
             grown = np.zeros((new,) + old.shape[1:], dtype=old.dtype)
             grown[: old.shape[0]] = old
@@ -323,10 +362,7 @@ class InstanceChain:
 
     def nbytes(self) -> int:
         """Bytes of numpy storage allocated (all slots, including growth slack)."""
-        return sum(
-            getattr(self, n).nbytes
-            for n in ("actions_buf", "features_buf", "rewards_buf", "episodes_buf", "terminal_buf", "q_buf")
-        )
+        return sum(getattr(self, name).nbytes for name in COLUMNS.values())
 
     def __repr__(self) -> str:
         cap = "" if self.capacity is None else f", capacity={self.capacity}"
@@ -335,16 +371,122 @@ class InstanceChain:
             f"held {len(self)} instances, ids {self.start}..{self.end - 1}, {self.n_episodes} episodes)"
         )
 
-    # ----------------------------------------------------------- persistence
-    def save(self, path) -> None:
-        """Write the chain to ``path`` atomically (versioned format with a checksum)."""
-        from ibrl.core.persistence import save_chain
+    # ----------------------------------------------------------------- state
+    def to_state(self) -> dict[str, Any]:
+        """The chain as a plain dict: what :meth:`from_state` rebuilds it from.
 
-        save_chain(self, path)
+        Scalars (JSON-able): the constructor's arguments ``n_features``,
+        ``n_actions``, ``capacity``, ``feature_dtype`` (a numpy dtype
+        string), ``initial_q``, ``global_features``, ``feature_levels``
+        (lists or None), and the counters ``start``, ``end``,
+        ``n_episodes``.  Arrays (copies, held instances oldest first, as the
+        reader methods return them): ``actions``, ``features``, ``rewards``,
+        ``episodes``, ``terminals``, ``q``.  Time ids are kept; the
+        physical layout (slots, growth slack) is not part of the state.
+        """
+        state: dict[str, Any] = {
+            "n_features": self.n_features,
+            "n_actions": self.n_actions,
+            "capacity": self.capacity,
+            "feature_dtype": self.feature_dtype.str,
+            "initial_q": self.initial_q,
+            "global_features": None if self.global_features is None else list(self.global_features),
+            "feature_levels": None if self.feature_levels is None else list(self.feature_levels),
+            "start": self.start,
+            "end": self.end,
+            "n_episodes": self.n_episodes,
+        }
+        for name in COLUMNS:
+            state[name] = getattr(self, name)()
+        return state
 
     @classmethod
-    def load(cls, path) -> "InstanceChain":
-        """Read a chain written by :meth:`save`; raises ChainFormatError if truncated, corrupted or of another version."""
-        from ibrl.core.persistence import load_chain
+    def from_state(cls, state: Mapping[str, Any]) -> "InstanceChain":
+        """The chain :meth:`to_state` described, with the same time ids (a new ``uid``).
 
-        return load_chain(path)
+        Everything is checked before the chain is built: every field is
+        present, the settings are valid constructor arguments, the counters
+        fit the growth and eviction rules (``start == max(0, end -
+        capacity)``), every column has ``end - start`` rows, the chain's
+        dtype kind and trailing shape, and values a chain could have written
+        (actions in ``-1 .. n_actions - 1``, finite rewards and Q, episode
+        indices that count the episode starts, a terminal instance followed
+        only by an episode start).
+
+        Raises
+        ------
+        ChainFormatError
+            Naming the first field that is missing or wrong.
+        """
+        missing = [k for k in _SETTINGS + _COUNTERS + tuple(COLUMNS) if k not in state]
+        if missing:
+            raise ChainFormatError(f"chain state: missing field(s) {missing}")
+        try:
+            chain = cls(**{k: state[k] for k in _SETTINGS})
+        except (ConfigError, TypeError, ValueError) as exc:
+            raise ChainFormatError(f"chain state: invalid settings: {exc}") from None
+        start, end, n_episodes = (_state_int(state, k) for k in _COUNTERS)
+        expected_start = 0 if chain.capacity is None else max(0, end - chain.capacity)
+        if not 0 <= start <= end or start != expected_start:
+            raise ChainFormatError(
+                f"chain state: start = {start} with end = {end} and capacity {chain.capacity} "
+                f"(a chain holding ids start..end-1 has start = {expected_start})"
+            )
+        n = end - start
+        columns = {name: _state_column(state, name, n, shape, dtype) for name, (shape, dtype) in chain._column_layout().items()}
+        _check_consistency(columns, start, n_episodes, chain.n_actions)
+        chain._allocate(chain._slots_for(end))
+        chain.start, chain.end, chain.n_episodes = start, end, n_episodes
+        slots = chain.slot_of(chain.time_ids())
+        for name, buf in COLUMNS.items():
+            getattr(chain, buf)[slots] = columns[name]
+        return chain
+
+
+def _state_int(state: Mapping[str, Any], key: str) -> int:
+    value = state[key]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ChainFormatError(f"chain state: {key} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _state_column(state: Mapping[str, Any], name: str, n: int, shape: tuple, dtype: np.dtype) -> np.ndarray:
+    """``state[name]`` checked against the column's length, trailing shape and dtype kind, cast to ``dtype``."""
+    arr = state[name]
+    if not isinstance(arr, np.ndarray):
+        raise ChainFormatError(f"chain state: {name} must be a numpy array, got {type(arr).__name__}")
+    if arr.shape != (n,) + shape:
+        raise ChainFormatError(f"chain state: {name} has shape {arr.shape}, expected {(n,) + shape} (end - start = {n})")
+    if name == "features":
+        if arr.dtype != dtype:
+            raise ChainFormatError(f"chain state: features has dtype {arr.dtype}, expected the feature_dtype {dtype}")
+        return arr
+    kinds = {"b": "b", "i": "iu", "u": "iu", "f": "f"}[dtype.kind]
+    if arr.dtype.kind not in kinds:
+        raise ChainFormatError(f"chain state: {name} has dtype {arr.dtype}, expected {dtype}")
+    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise ChainFormatError(f"chain state: {name} contains NaN or infinity")
+    cast = arr.astype(dtype)
+    if not np.array_equal(cast, arr):
+        raise ChainFormatError(f"chain state: {name} has values that do not fit {dtype}")
+    return cast
+
+
+def _check_consistency(columns: dict[str, np.ndarray], start: int, n_episodes: int, n_actions: int) -> None:
+    """The invariants the chain's own writes keep, so a state that breaks one did not come from a chain."""
+    actions, episodes, terminals = columns["actions"], columns["episodes"], columns["terminals"]
+    if actions.shape[0] == 0:
+        if n_episodes:
+            raise ChainFormatError(f"chain state: n_episodes = {n_episodes} but no instance is held")
+        return
+    if actions.min() < -1 or actions.max() >= n_actions:
+        raise ChainFormatError(f"chain state: actions outside -1..{n_actions - 1}")
+    if start == 0 and actions[0] != -1:
+        raise ChainFormatError("chain state: actions[0] must be -1 (the first instance opens an episode)")
+    opens = actions[1:] == -1
+    if (np.diff(episodes.astype(np.int64)) != opens).any():
+        raise ChainFormatError("chain state: episodes must count the episode starts (+1 exactly where the action is -1)")
+    if episodes[-1] != n_episodes - 1 or episodes[0] < 0:
+        raise ChainFormatError(f"chain state: episodes end at {episodes[-1]}, but n_episodes = {n_episodes}")
+    if (terminals[:-1] & ~opens).any():
+        raise ChainFormatError("chain state: terminals marks an instance that a non-start instance follows")

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ChainFormatError
 
 MAGIC = b"IBRLFIL1"
@@ -114,69 +115,40 @@ def read_container(path, kind: str, format_version: int) -> tuple[dict, bytes]:
     return header, payload
 
 
-_CHAIN_COLUMNS = ("actions", "features", "rewards", "episodes", "terminals", "q")
+def save_chain(chain: InstanceChain, path) -> None:
+    """Save an :class:`~ibrl.core.chain.InstanceChain` (held instances only) to ``path``, atomically.
 
-
-def save_chain(chain, path) -> None:
-    """Save an :class:`~ibrl.core.chain.InstanceChain` (held instances only) to ``path``."""
-    arrays = {name: getattr(chain, name)() for name in _CHAIN_COLUMNS}
+    The payload is an ``.npz`` of the array fields of ``chain.to_state()``;
+    its scalar fields go into the header's ``meta``.
+    """
+    state = chain.to_state()
+    arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
+    meta = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    meta = {
-        "n_features": chain.n_features,
-        "n_actions": chain.n_actions,
-        "capacity": chain.capacity,
-        "feature_dtype": chain.feature_dtype.str,
-        "initial_q": chain.initial_q,
-        "global_features": None if chain.global_features is None else list(chain.global_features),
-        "feature_levels": None if chain.feature_levels is None else list(chain.feature_levels),
-        "start": chain.start,
-        "end": chain.end,
-        "n_episodes": chain.n_episodes,
-    }
     write_container(path, "instance-chain", CHAIN_FORMAT_VERSION, buf.getvalue(), meta)
 
 
-def load_chain(path):
-    """Load a chain saved by :func:`save_chain`; time ids are preserved."""
-    from ibrl.core.chain import InstanceChain
+def load_chain(path) -> InstanceChain:
+    """Load a chain saved by :func:`save_chain`; time ids are preserved.
 
+    Raises ChainFormatError naming the file if it is truncated, corrupted,
+    of another kind or version, or holds a state ``InstanceChain.from_state``
+    refuses (the message names the field).
+    """
     header, payload = read_container(path, "instance-chain", CHAIN_FORMAT_VERSION)
-    meta = header["meta"]
     try:
         with np.load(io.BytesIO(payload), allow_pickle=False) as data:
-            arrays = {name: data[name] for name in _CHAIN_COLUMNS}
+            arrays = {name: data[name] for name in data.files}
     except Exception as exc:  # checksum passed, so this is a writer bug or a forged file
         raise ChainFormatError(f"{path}: payload is not a valid chain archive: {exc}") from None
-    n = meta["end"] - meta["start"]
-    if any(arr.shape[0] != n for arr in arrays.values()):
-        raise ChainFormatError(f"{path}: column lengths disagree with the header ({n} instances)")
-    chain = InstanceChain(
-        meta["n_features"],
-        meta["n_actions"],
-        capacity=meta["capacity"],
-        feature_dtype=np.dtype(meta["feature_dtype"]),
-        initial_q=meta["initial_q"],
-        global_features=meta["global_features"],
-        feature_levels=meta.get("feature_levels"),
-    )
-    slots = max(n, 1) if chain.capacity is None else chain.capacity
-    size = 1 << max(6, (slots - 1).bit_length()) if chain.capacity is None else chain.capacity
-    chain.actions_buf = np.zeros(size, dtype=chain.actions_buf.dtype)
-    chain.features_buf = np.zeros((size, chain.n_features), dtype=chain.feature_dtype)
-    chain.rewards_buf = np.zeros(size)
-    chain.episodes_buf = np.zeros(size, dtype=np.int32)
-    chain.terminal_buf = np.zeros(size, dtype=np.bool_)
-    chain.q_buf = np.zeros((size, chain.n_actions))
-    chain.start, chain.end, chain.n_episodes = meta["start"], meta["end"], meta["n_episodes"]
-    s = chain.slot_of(chain.time_ids())
-    chain.actions_buf[s] = arrays["actions"]
-    chain.features_buf[s] = arrays["features"]
-    chain.rewards_buf[s] = arrays["rewards"]
-    chain.episodes_buf[s] = arrays["episodes"]
-    chain.terminal_buf[s] = arrays["terminals"]
-    chain.q_buf[s] = arrays["q"]
-    return chain
+    meta = header.get("meta")
+    if not isinstance(meta, dict):
+        raise ChainFormatError(f"{path}: the header has no chain settings (meta)")
+    try:
+        return InstanceChain.from_state({**meta, **arrays})
+    except ChainFormatError as exc:
+        raise ChainFormatError(f"{path}: {exc}") from None
 
 
 CHECKPOINT_FORMAT_VERSION = 1
