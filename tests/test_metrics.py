@@ -289,3 +289,24 @@ def test_hard_match_memory_stays_bounded_with_capacity():
         feed(chain, item)
         metric.sparse_scores(chain)
     assert metric.index_size() <= 2 * 100
+
+
+def test_validation_runs_once_after_the_outermost_init_and_keeps_the_signature():
+    import inspect
+
+    calls = []
+
+    class Scaled(NSMMetric):
+        def __init__(self, scale: float = 1.0, match_reward: bool = True):
+            super().__init__(match_reward=match_reward)
+            self.scale = scale  # set after the parent's __init__: validate must not run before this
+
+        def validate(self):
+            calls.append(self.scale)
+            super().validate()
+
+    Scaled(scale=2.0)
+    assert calls == [2.0]
+    assert list(inspect.signature(Scaled).parameters) == ["scale", "match_reward"]
+    assert list(inspect.signature(WNNMMetric).parameters)[:2] == ["global_features", "base_weight"]
+    assert Scaled(scale=3.0).get_params() == {"scale": 3.0, "match_reward": True}

@@ -35,10 +35,10 @@ What the base does
   opens an episode): the match is on the histories *leading to* the two
   instances.  ``advance`` and ``reference_score`` always compute ``d``; the
   base derives ``d'``;
-* validation at construction: calling the class runs ``__init__`` and then
-  ``validate()``, so a bad parameter raises ConfigError when the metric is
-  built (a check that needs the chain, such as wnnm's global features, runs
-  in ``start_chain``).
+* validation at construction: every subclass's ``__init__`` is wrapped so
+  that ``validate()`` runs once it returns, so a bad parameter raises
+  ConfigError when the metric is built (a check that needs the chain, such
+  as wnnm's global features, runs in ``start_chain``).
 
 Eviction.  On a chain with a ``capacity``, the oldest instances leave the
 candidate set, but what was already folded into the running scores of the
@@ -55,6 +55,7 @@ window as the whole history.
 from __future__ import annotations
 
 import abc
+import functools
 
 import numpy as np
 
@@ -77,16 +78,27 @@ def _is_number(value) -> bool:
     return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
 
 
-class _ValidatedAtConstruction(abc.ABCMeta):
-    """Calling a metric class runs ``__init__`` (which only stores) and then ``validate()``."""
+def _validating(init):
+    """``init`` followed by ``self.validate()``, once, when ``init`` is the ``__init__`` of the object's own class.
 
-    def __call__(cls, *args, **kwargs):
-        metric = super().__call__(*args, **kwargs)
-        metric.validate()
-        return metric
+    A subclass's ``__init__`` that calls ``super().__init__(...)`` runs the
+    parent's wrapped ``__init__`` first; that one sees it is not the
+    outermost and leaves validation to the subclass's, which runs it after
+    every argument is stored.  ``functools.wraps`` keeps the signature, so
+    ``inspect.signature``, ``get_params`` and Hydra see the real parameters.
+    """
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        if type(self).__init__ is __init__:
+            self.validate()
+
+    __init__._validates_after = True
+    return __init__
 
 
-class HistoryMetric(Params, metaclass=_ValidatedAtConstruction):
+class HistoryMetric(Params, metaclass=abc.ABCMeta):
     """Base class of history metrics: implement :meth:`advance` and :meth:`reference_score`.
 
     It provides the :class:`~ibrl.core.Metric` protocol (``scores``,
@@ -96,6 +108,15 @@ class HistoryMetric(Params, metaclass=_ValidatedAtConstruction):
     at a time; handed another chain (or one that was cleared), it starts
     over, calling :meth:`start_chain` first.
     """
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get("__init__")
+        if init is not None and not getattr(init, "_validates_after", False):
+            cls.__init__ = _validating(init)
+
+    def __init__(self) -> None:
+        """No parameters; subclasses store theirs (scikit-learn style) and are validated after."""
 
     #: Whether the newest observation takes part in the match (``d``) or the
     #: paper's literal indices are read (``d'(i, t) = d(i-1, t-1)``).  Every
@@ -250,3 +271,6 @@ class HistoryMetric(Params, metaclass=_ValidatedAtConstruction):
             elif not (chain.is_episode_start(i) or chain.is_episode_start(t)) and i - 1 >= chain.start:
                 out[j] = self.reference_score(chain, i - 1, t - 1)
         return out
+
+
+HistoryMetric.__init__ = _validating(HistoryMetric.__init__)
