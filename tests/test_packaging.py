@@ -1,6 +1,6 @@
 """The wheel: a plain, non-editable install carries the configs and problem files, and the CLI runs from it.
 
-The suite itself runs against an editable install, where ``conf/`` is read from
+The suite itself runs against an editable install, where ``ibrl/conf/`` is read from
 the repository; this test builds the wheel users get from ``pip install .``,
 installs it into an empty folder, and runs ``python -m ibrl`` from another
 empty folder with nothing of the repository on the path.
@@ -44,7 +44,7 @@ def wheel(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_wheel_ships_every_config_and_problem_file(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    configs = sorted(p.relative_to(ROOT / "conf").as_posix() for p in (ROOT / "conf").rglob("*.yaml"))
+    configs = sorted(p.relative_to(ROOT / "ibrl" / "conf").as_posix() for p in (ROOT / "ibrl" / "conf").rglob("*.yaml"))
     assert len(configs) > 20
     missing = [c for c in configs if f"ibrl/conf/{c}" not in names]
     assert not missing, f"configs not in the wheel: {missing}"

@@ -1,6 +1,6 @@
 """Structured configs: the schema of every config group, registered in Hydra's ConfigStore.
 
-Each YAML preset under ``conf/<group>/`` starts from one of these schemas
+Each YAML preset under ``ibrl/conf/<group>/`` starts from one of these schemas
 (``defaults: [/schema/<group>/<name>@_here_, _self_]``), so a typo
 (``metric.locl_weight=1``) or a wrong type (``train.steps=many``) fails at
 composition time with Hydra's message naming the key.  The dataclasses
