@@ -13,7 +13,8 @@ from hydra.utils import get_class, get_method
 from omegaconf import OmegaConf
 
 from ibrl.experiment.build import build_agent, build_arbiter, build_env
-from ibrl.experiment.schema import SCHEMAS
+from ibrl.experiment.plugins import node_for
+from ibrl.experiment.schema import builtin_parts, env_node
 
 
 def _options(group: str) -> list[str]:
@@ -139,40 +140,52 @@ def _defaults(cls) -> dict:
             if p.default is not p.empty and p.name not in ("seed",)}
 
 
-@pytest.mark.parametrize(
-    "group, name",
-    [(g, n) for g, nodes in SCHEMAS.items() for n in nodes if g not in ("arbiter", "experiment", "env")],
-)
-def test_schemas_match_the_constructors(group, name):
-    """Every schema field is a constructor parameter with the same default (no silent drift)."""
-    node = OmegaConf.to_container(OmegaConf.structured(SCHEMAS[group][name]))
-    target = get_class(node.pop("_target_"))
+PARTS = builtin_parts()
+
+
+@pytest.mark.parametrize("group, name", [(g, n) for g, names in PARTS.items() for n in names if g != "env"])
+def test_schemas_are_the_constructors(group, name):
+    """Every schema node has exactly the constructor's config-able parameters, with its defaults."""
+    node = OmegaConf.to_container(OmegaConf.structured(node_for(PARTS[group][name], group, name)))
+    target = get_method(node.pop("_target_"))
     defaults = _defaults(target)
-    params = set(inspect.signature(target).parameters)
+    params = [p for p in inspect.signature(target).parameters
+              if p not in ("observation_space", "action_space", "seed", "render_mode")]
+    assert list(node) == params, f"{group}/{name}: fields {list(node)} != parameters {params}"
     for key, value in node.items():
-        assert key in params, f"{group}/{name}: {key} is not a parameter of {target.__name__}"
-        if key in defaults and not isinstance(value, (dict, str)) or (key in defaults and isinstance(value, str)
-                                                                          and "${" not in value):
+        if key in defaults and not (isinstance(value, (dict, str)) and (isinstance(value, dict) or "${" in value)):
             expected = defaults[key]
             expected = list(expected) if isinstance(expected, tuple) else expected
             assert value == expected, f"{group}/{name}: {key} default {value!r} != {expected!r}"
 
 
+def test_phototaxis_schema_has_max_turns():
+    """The hand-written PhototaxisConf had drifted from the constructor (no max_turns); a generated one cannot."""
+    node = OmegaConf.structured(node_for(PARTS["layer"]["phototaxis"], "layer", "phototaxis"))
+    assert node.max_turns == inspect.signature(get_class(node._target_)).parameters["max_turns"].default
+
+
 def test_env_schemas_match_the_khepera_constructor():
     from ibrl.envs.khepera import KheperaLightEnv
 
-    node = OmegaConf.to_container(OmegaConf.structured(SCHEMAS["env"]["khepera"]))
+    node = OmegaConf.to_container(OmegaConf.structured(env_node("khepera", "ibrl/KheperaLight-v0")))
     defaults = _defaults(KheperaLightEnv)
+    assert set(node) == {"_target_", "id"} | set(defaults) - {"render_mode"}
     for key, value in node.items():
         if key in ("_target_", "id"):
             continue
         if key == "layout":  # the constructor's None means default_layout(); the schema spells it out
             from ibrl.envs.khepera import RoomLayout, default_layout
 
-            assert RoomLayout.from_config(value) == default_layout(), "KheperaLayoutConf != default_layout()"
+            assert RoomLayout.from_config(value) == default_layout(), "layout node != default_layout()"
             continue
         expected = defaults[key]
         assert value == (list(expected) if isinstance(expected, tuple) else expected), key
+
+
+def test_env_schema_leaves_out_what_the_gym_spec_sets():
+    node = OmegaConf.structured(env_node("pomdp", "ibrl/Tiger-v0"))
+    assert "problem" not in node and node.id == "ibrl/Tiger-v0" and node.max_episode_steps is None
 
 
 def test_plugin_nodes_follow_the_constructor_signature():
@@ -193,3 +206,111 @@ def test_plugin_nodes_follow_the_constructor_signature():
     metric = OmegaConf.structured(node_for(WNNMMetric, "metric", "wnnm_copy"))
     assert metric.local_weight == 0.5 and metric.global_features is None
     assert metric._target_ == "ibrl.metrics.hard_match.WNNMMetric"
+
+
+# ------------------------------------------------------------------ presets: Python <-> YAML
+
+
+def test_preset_yamls_are_generated_from_the_python_presets():
+    """Python -> YAML: each preset's file is exactly what PRESETS says (regenerate: python -m ibrl.experiment.schema)."""
+    from ibrl.agents.presets import PRESETS
+    from ibrl.experiment.schema import preset_yaml
+
+    for name in PRESETS:
+        text = (resources.files("ibrl.conf") / "agent" / f"{name}.yaml").read_text()
+        assert text == preset_yaml(name), f"agent/{name}.yaml differs from PRESETS[{name!r}]"
+
+
+def _box_params(agent) -> dict:
+    return {box: (type(getattr(agent, box)).__name__, getattr(agent, box).get_params())
+            for box in ("metric", "selector", "estimator", "update", "policy")}
+
+
+@pytest.mark.parametrize("name", AGENTS)
+def test_every_instance_agent_yaml_is_a_python_preset_that_builds_the_same_agent(hydra_conf, name):
+    """YAML -> Python: an InstanceAgent composition in agent/*.yaml is a preset, and both build the same agent."""
+    from ibrl.agents import make_agent
+    from ibrl.agents.presets import PRESETS
+
+    cfg = hydra_conf(f"agent={name}", "env=tiger", "arbiter=none")
+    if cfg.agent._target_ != "ibrl.agents.InstanceAgent" or name == "instance":
+        return  # a baseline (its class is its own schema) or the free composition
+    assert name in PRESETS, f"agent/{name}.yaml composes an InstanceAgent but PRESETS has no {name!r}"
+    env = build_env(cfg.env)
+    from_yaml = build_agent(cfg.agent, env, 0)
+    from_python = make_agent(name, env.observation_space, env.action_space, seed=0)
+    assert _box_params(from_yaml) == _box_params(from_python)
+    assert (from_yaml.capacity, from_yaml.initial_q) == (from_python.capacity, from_python.initial_q)
+
+
+def test_every_registered_agent_has_a_yaml():
+    from ibrl.core.registry import AGENTS as REGISTRY
+
+    builtin = [n for n in REGISTRY.names() if n not in REGISTRY.plugin_names()]
+    assert set(builtin) <= set(AGENTS), set(builtin) - set(AGENTS)
+
+
+# ------------------------------------------------------------------ generated nodes
+
+
+def test_a_plain_yaml_part_is_typed_from_its_target(tmp_path):
+    """A new part needs only its YAML with a _target_: every parameter is settable and checked at composition."""
+    from hydra.core.config_store import ConfigStore
+
+    from ibrl.experiment.schema import yaml_part_nodes
+
+    (tmp_path / "update").mkdir()
+    (tmp_path / "update" / "plain_q_for_test.yaml").write_text("# a part in YAML only\n_target_: ibrl.agents.QUpdate\nalpha: 0.3\n")
+    nodes = yaml_part_nodes(tmp_path)
+    assert set(nodes) == {("update", "plain_q_for_test")}
+    ConfigStore.instance().store(group="update", name="plain_q_for_test", node=nodes[("update", "plain_q_for_test")])
+    GlobalHydra.instance().clear()
+    with initialize_config_module("ibrl.conf", version_base="1.3"):
+        cfg = compose("config", overrides=["agent=instance", "update=plain_q_for_test", "update.gamma=0.5"])
+        assert (cfg["update"].alpha, cfg["update"].gamma) == (0.3, 0.5)  # gamma is not in the file: from the signature
+        with pytest.raises(ConfigCompositionException, match="alpah"):
+            compose("config", overrides=["update=plain_q_for_test", "update.alpah=0.1"])
+        with pytest.raises(ConfigCompositionException, match=r"update\.alpha=abc"):
+            compose("config", overrides=["update=plain_q_for_test", "update.alpha=abc"])
+    GlobalHydra.instance().clear()
+
+
+def test_the_shipped_plain_parts_are_read_through_their_generated_nodes(hydra_conf):
+    cfg = hydra_conf("metric=nsm", "metric.match_reward=false", "update=q", "update.gamma=0.5", "policy=softmax")
+    assert cfg.metric == {"_target_": "ibrl.metrics.NSMMetric", "match_reward": False, "include_current": True}
+    assert cfg["update"].gamma == 0.5 and cfg.policy.temperature == 1.0
+    with pytest.raises(ConfigCompositionException, match=r"policy\.temperature=hot"):
+        hydra_conf("policy=softmax", "policy.temperature=hot")
+
+
+def test_a_plain_yaml_part_with_a_wrong_key_is_refused_naming_the_file(tmp_path):
+    from ibrl.core import ConfigError
+    from ibrl.experiment.schema import yaml_part_nodes
+
+    (tmp_path / "metric").mkdir()
+    (tmp_path / "metric" / "typo.yaml").write_text("_target_: ibrl.metrics.NSMMetric\nmatch_rewrd: false\n")
+    with pytest.raises(ConfigError, match=r"metric/typo.yaml: \['match_rewrd'\] are not parameters of ibrl.metrics.NSMMetric"):
+        yaml_part_nodes(tmp_path)
+
+
+def test_help_lists_the_groups_a_user_chooses():
+    from ibrl.experiment.schema import user_config_groups
+
+    text = user_config_groups()
+    groups = [line.split(":")[0] for line in text.splitlines()]
+    assert {"agent", "env", "metric", "update", "policy", "arbiter", "experiment"} <= set(groups)
+    assert not any(g.startswith(("schema", "hydra")) for g in groups)
+    metrics = next(line for line in text.splitlines() if line.startswith("metric: "))
+    assert {"hamming", "nsm", "rbf", "wnnm"} <= set(metrics[len("metric: "):].split(", "))
+
+
+@pytest.mark.slow
+def test_ibrl_help_hides_the_schema_groups(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "ibrl", "--help"], cwd=tmp_path, capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    groups = out.split("== Configuration groups ==")[1].split("== Config ==")[0]
+    assert "agent: " in groups and "metric: " in groups and "update: " in groups
+    assert "schema" not in groups and "hydra/" not in groups

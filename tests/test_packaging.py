@@ -51,6 +51,7 @@ def test_wheel_ships_every_config_and_problem_file(wheel):
     problems = sorted(p.name for p in (ROOT / "ibrl" / "envs" / "pomdp" / "problems").glob("*.POMDP"))
     assert problems and all(f"ibrl/envs/pomdp/problems/{p}" in names for p in problems)
     assert not [n for n in names if n.startswith(("tests/", "docs/", "benchmarks/"))]
+    assert "hydra_plugins/ibrl_config/__init__.py" in names  # the search-path plugin that types plain YAML parts
 
 
 @pytest.mark.slow
@@ -68,6 +69,8 @@ def test_cli_runs_from_a_plain_install_in_an_empty_folder(wheel, tmp_path):
                            "train.eval_interval=100", "train.progress=false", "output.plots=false", "hydra.run.dir=run"],
                           cwd=work, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # the plain YAML parts (policy/epsilon_greedy.yaml, ...) were read through their generated nodes
+    assert "validated against ConfigStore schema" not in proc.stderr, proc.stderr[-3000:]
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     assert metrics["train_steps"] == 200 and "eval_return_mean" in metrics
     assert "id: ibrl/Tiger-v0" in (work / "run" / "config.yaml").read_text()

@@ -1,57 +1,85 @@
-"""Named agent presets: the classic compositions, as factories ``f(observation_space, action_space, seed, **overrides)``.
+"""Named agent presets: the classic compositions of an ``InstanceAgent``, declared once.
 
-Overrides are grouped by box: ``metric={...}``, ``selector={...}``,
-``estimator={...}``, ``update={...}``, ``policy={...}``, plus the agent's
-own ``capacity`` and ``initial_q``.
+:data:`PRESETS` is the single source of the presets.  ``make_agent(name,
+observation_space, action_space, seed, **overrides)`` builds one from it, and
+the command line's ``ibrl/conf/agent/<name>.yaml`` files are generated from
+it (``python -m ibrl.experiment.schema`` rewrites them; a test fails when
+one differs from what the preset says, or when an InstanceAgent preset
+exists in YAML only).
+
+Each box is named the way the command line names it: ``metric``,
+``update`` and ``policy`` by their config-group options (the metric and
+update registry names; ``epsilon_greedy`` / ``softmax``), the selector by
+``TopKSelector``'s parameters and the estimator by its class name in
+:mod:`ibrl.agents`.  Overrides are grouped by box: ``metric={...}``,
+``selector={...}``, ``estimator={...}``, ``update={...}``, ``policy={...}``,
+plus the agent's own ``capacity`` and ``initial_q``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 from ibrl.agents.estimators import UniformMean, WeightedMean
 from ibrl.agents.instance import InstanceAgent
-from ibrl.agents.policies import EpsilonGreedy
+from ibrl.agents.policies import EpsilonGreedy, Softmax
 from ibrl.agents.selectors import TopKSelector
-from ibrl.agents.updates import NSMUpdate, WNNMUpdate
-from ibrl.metrics import NSMMetric, RBFMetric, WNNMMetric
+from ibrl.agents.updates import UPDATES  # registers the update rules
+from ibrl.metrics import METRICS  # registers the metrics
+
+#: policy group option -> class (the policies have no registry)
+POLICIES = {"epsilon_greedy": EpsilonGreedy, "softmax": Softmax}
+#: estimator class name -> class
+ESTIMATORS = {"WeightedMean": WeightedMean, "UniformMean": UniformMean}
 
 
-def _build(observation_space, action_space, seed, defaults: dict, overrides: dict) -> InstanceAgent:
-    parts = {}
-    for box, (cls, params) in defaults.items():
-        parts[box] = cls(**{**params, **overrides.pop(box, {})})
+@dataclass(frozen=True)
+class Preset:
+    """One InstanceAgent composition (see the module docstring for how each box is named)."""
+
+    description: str
+    metric: str
+    update: str
+    selector: dict = field(default_factory=dict)
+    estimator: str = "WeightedMean"
+    policy: str = "epsilon_greedy"
+
+
+PRESETS: dict[str, Preset] = {
+    "nsm": Preset("McCallum (1995) NSM: match length, per-action pools of K = 8, plain mean, NSM update.",
+                  metric="nsm", update="nsm", selector={"k": 8, "pool": "per_action"}, estimator="UniformMean"),
+    "wnnm": Preset("Ribeiro & Hemerly (1999): weighted match, global pool of K = 8, weighted mean, eq. 2 update.",
+                   metric="wnnm", update="wnnm", selector={"k": 8, "pool": "global"}),
+    "kernel": Preset("A kernel agent: RBF history kernel, global pool of K = 8, weighted mean, eq. 2 update.",
+                     metric="rbf", update="wnnm", selector={"k": 8, "pool": "global"}),
+}
+
+
+def build_preset(name: str, observation_space: Any, action_space: Any, seed: int | None = None,
+                 **overrides) -> InstanceAgent:
+    """The preset ``name`` as an InstanceAgent; ``overrides`` as in the module docstring."""
+    preset = PRESETS[name]
+    parts = {
+        "metric": METRICS.get(preset.metric)(**overrides.pop("metric", {})),
+        "selector": TopKSelector(**{**preset.selector, **overrides.pop("selector", {})}),
+        "estimator": ESTIMATORS[preset.estimator](**overrides.pop("estimator", {})),
+        "update": UPDATES.get(preset.update)(**overrides.pop("update", {})),
+        "policy": POLICIES[preset.policy](**overrides.pop("policy", {})),
+    }
     return InstanceAgent(observation_space, action_space, seed=seed, **parts, **overrides)
 
 
 def nsm_agent(observation_space: Any, action_space: Any, seed: int | None = None, **overrides) -> InstanceAgent:
-    """McCallum's NSM: match length, per-action pools of K = 8, plain mean, NSM update."""
-    return _build(observation_space, action_space, seed, {
-        "metric": (NSMMetric, {}),
-        "selector": (TopKSelector, {"k": 8, "pool": "per_action"}),
-        "estimator": (UniformMean, {}),
-        "update": (NSMUpdate, {}),
-        "policy": (EpsilonGreedy, {"epsilon": 0.1}),
-    }, overrides)
+    """The ``nsm`` preset of :data:`PRESETS`: McCallum's NSM."""
+    return build_preset("nsm", observation_space, action_space, seed, **overrides)
 
 
 def wnnm_agent(observation_space: Any, action_space: Any, seed: int | None = None, **overrides) -> InstanceAgent:
-    """Ribeiro & Hemerly's WNNM: weighted match, global pool of K = 8, weighted mean, eq. 2 update."""
-    return _build(observation_space, action_space, seed, {
-        "metric": (WNNMMetric, {}),
-        "selector": (TopKSelector, {"k": 8, "pool": "global"}),
-        "estimator": (WeightedMean, {}),
-        "update": (WNNMUpdate, {}),
-        "policy": (EpsilonGreedy, {"epsilon": 0.1}),
-    }, overrides)
+    """The ``wnnm`` preset of :data:`PRESETS`: Ribeiro & Hemerly's WNNM."""
+    return build_preset("wnnm", observation_space, action_space, seed, **overrides)
 
 
 def kernel_agent(observation_space: Any, action_space: Any, seed: int | None = None, **overrides) -> InstanceAgent:
-    """A kernel agent: RBF history kernel, global pool of K = 8, weighted mean, eq. 2 update."""
-    return _build(observation_space, action_space, seed, {
-        "metric": (RBFMetric, {}),
-        "selector": (TopKSelector, {"k": 8, "pool": "global"}),
-        "estimator": (WeightedMean, {}),
-        "update": (WNNMUpdate, {}),
-        "policy": (EpsilonGreedy, {"epsilon": 0.1}),
-    }, overrides)
+    """The ``kernel`` preset of :data:`PRESETS`: an RBF history kernel."""
+    return build_preset("kernel", observation_space, action_space, seed, **overrides)

@@ -8,6 +8,7 @@ defaults:
   - agent: wnnm
   - arbiter: none
   - experiment: khepera_paper
+  - override hydra/help: ibrl
   - _self_
 
 seed: 0

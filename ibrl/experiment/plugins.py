@@ -1,4 +1,8 @@
-"""Entry-point plugins on the command line: a ConfigStore node per discovered plugin.
+"""Config nodes from signatures (:func:`node_for`), and one per entry-point plugin.
+
+:func:`node_for` turns a constructor's signature into a structured-config
+node; :mod:`ibrl.experiment.schema` uses it for the built-in parts, and
+this module for the plugins.
 
 For every name a third-party package registers in the entry-point groups
 ``ibrl.metrics``, ``ibrl.updates``, ``ibrl.agents`` and ``ibrl.envs``, this
@@ -11,12 +15,13 @@ warning naming it and skipped; the others still work.
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import inspect
 import logging
 import typing
 import warnings
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -35,52 +40,150 @@ RUNTIME_PARAMS = {"observation_space", "action_space", "seed", "self", "render_m
 _SIMPLE = (bool, int, float, str)
 
 
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """A part named by dotted path, with defaults for some of its parameters (nested parts allowed)."""
+
+    target: str
+    defaults: dict = dataclasses.field(default_factory=dict)
+
+    def __init__(self, target: str, **defaults: Any):
+        object.__setattr__(self, "target", target)
+        object.__setattr__(self, "defaults", defaults)
+
+
+_SEQUENCES = (list, tuple, collections.abc.Sequence)
+
+
 def _field_type(annotation: Any, default: Any) -> Any:
-    """An OmegaConf-friendly type for a parameter: simple types (optionally Optional) or Any."""
+    """An OmegaConf-friendly type for a parameter: simple types, lists of them (a sequence of one
+    simple type, e.g. ``tuple[float, float]``), other lists as ``List[Any]``, each optionally
+    Optional; ``Any`` for everything else (unions of several types, mappings, objects)."""
     if annotation in _SIMPLE:
         return Optional[annotation] if default is None else annotation
     args = typing.get_args(annotation)
+    if typing.get_origin(annotation) in _SEQUENCES:
+        items = {a for a in args if a is not Ellipsis}
+        item = items.pop() if len(items) == 1 and next(iter(items)) in _SIMPLE else Any
+        return Optional[List[item]] if default is None else List[item]
     if args and type(None) in args:
         rest = [a for a in args if a is not type(None)]
-        if len(rest) == 1 and rest[0] in _SIMPLE:
-            return Optional[rest[0]]
+        if len(rest) == 1:
+            inner = _field_type(rest[0], 0)
+            if inner is not Any:
+                return Optional[inner]
     return Any
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with tuples as lists and dataclasses as dicts, all the way down (what a config can hold)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _spelled_out_none(annotation: Any) -> Any:
+    """For a ``None`` default whose annotation names a dataclass with ``from_config(None)`` (the Khepera's
+    ``RoomLayout``): a node typed from that dataclass's fields, whose defaults are that value written
+    out, so each field can be set (and is type-checked) on the command line; else None."""
+    for arg in typing.get_args(annotation) or (annotation,):
+        if isinstance(arg, type) and dataclasses.is_dataclass(arg) and callable(getattr(arg, "from_config", None)):
+            value = arg.from_config(None)
+            hints = typing.get_type_hints(arg)
+            fields = [(f.name, _field_type(hints.get(f.name), getattr(value, f.name)),
+                       _value_field(_plain(getattr(value, f.name)))) for f in dataclasses.fields(arg)]
+            return dataclasses.make_dataclass(f"Node_{arg.__name__}", fields)
+    return None
 
 
 def target_of(obj: Any) -> str:
     return f"{obj.__module__}.{obj.__qualname__}"
 
 
-def node_for(obj: Any, group: str, name: str) -> Any:
-    """A dataclass schema for ``obj``'s constructor: ``_target_`` plus one field per parameter."""
+def _resolve(obj: Any) -> tuple[Any, str, dict]:
+    if isinstance(obj, Part):
+        from hydra.utils import get_object
+
+        return get_object(obj.target), obj.target, obj.defaults
+    if isinstance(obj, str):
+        from hydra.utils import get_object
+
+        return get_object(obj), obj, {}
+    return obj, target_of(obj), {}
+
+
+def _value_field(value: Any) -> dataclasses.Field:
+    if isinstance(value, (list, dict)):
+        return dataclasses.field(default_factory=lambda v=value: _plain(v))
+    return dataclasses.field(default=value)
+
+
+def node_for(obj: Any, group: str, name: str, skip: set[str] | frozenset = frozenset()) -> Any:
+    """A dataclass schema for ``obj``'s constructor: ``_target_`` plus one field per parameter.
+
+    ``obj`` is a class or factory, its dotted path, or a :class:`Part`
+    (whose defaults replace the signature's; a nested ``Part`` becomes a
+    nested node).  Parameters supplied at run time (spaces, seed,
+    ``render_mode``), those in ``skip`` and those whose default is an object
+    a config cannot hold are left out; a parameter without a default is
+    ``???`` (required).  Fields are typed from the annotations where they
+    are simple (``bool``, ``int``, ``float``, ``str``, optionally None),
+    ``Any`` otherwise.
+    """
+    obj, target, overrides = _resolve(obj)
     func = obj.__init__ if inspect.isclass(obj) else obj
     try:
         hints = typing.get_type_hints(func)
     except Exception:
         hints = {}
-    fields = [("_target_", str, dataclasses.field(default=target_of(obj)))]
-    if group == "env":
-        # max_episode_steps as on every env node (make_env passes it on or wraps a TimeLimit), so an
-        # experiment preset that sets env.max_episode_steps composes with a plugin env too
-        fields = [("_target_", str, dataclasses.field(default="ibrl.experiment.build.make_env")),
-                  ("id", str, dataclasses.field(default=name)),
-                  ("max_episode_steps", Optional[int], dataclasses.field(default=None))]
-        return dataclasses.make_dataclass(f"Plugin_{group}_{name}".replace("-", "_"), fields)
+    fields = [("_target_", str, dataclasses.field(default=target))]
     for p in inspect.signature(func).parameters.values():
-        if p.name in RUNTIME_PARAMS or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+        if p.name in RUNTIME_PARAMS or p.name in skip or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        if p.name in overrides:
+            value = overrides[p.name]
+            if isinstance(value, Part):
+                nested = node_for(value, group, f"{name}_{p.name}")
+                fields.append((p.name, nested, dataclasses.field(default_factory=nested)))
+            else:
+                fields.append((p.name, Any, _value_field(value)))
             continue
         default = p.default
         if default is p.empty:
             fields.append((p.name, _field_type(hints.get(p.name), None), dataclasses.field(default=MISSING)))
             continue
-        if isinstance(default, tuple):
-            default = list(default)
-        if isinstance(default, (list, dict)):
-            fields.append((p.name, Any, dataclasses.field(default_factory=lambda d=default: type(d)(d))))
+        if default is None:
+            spelled = _spelled_out_none(hints.get(p.name))
+            if spelled is not None:
+                fields.append((p.name, spelled, dataclasses.field(default_factory=spelled)))
+                continue
+        default = _plain(default)
+        if isinstance(default, list):
+            fields.append((p.name, _field_type(hints.get(p.name), default) if hints.get(p.name) else Any,
+                           _value_field(default)))
+        elif isinstance(default, dict):
+            fields.append((p.name, Any, _value_field(default)))
         elif default is None or isinstance(default, _SIMPLE):
             fields.append((p.name, _field_type(hints.get(p.name), default), dataclasses.field(default=default)))
         # other defaults (objects) cannot be written in a config: leave them to the constructor
-    return dataclasses.make_dataclass(f"Plugin_{group}_{name}".replace("-", "_"), fields)
+    return dataclasses.make_dataclass(f"Node_{group}_{name}".replace("-", "_").replace("/", "_"), fields)
+
+
+def plugin_env_node(name: str) -> Any:
+    """The node of an env plugin: :func:`ibrl.experiment.build.make_env` with the plugin's name as ``id``.
+
+    ``max_episode_steps`` as on every env node (make_env passes it on or
+    wraps a TimeLimit), so an experiment preset that sets
+    ``env.max_episode_steps`` composes with a plugin env too.
+    """
+    fields = [("_target_", str, dataclasses.field(default="ibrl.experiment.build.make_env")),
+              ("id", str, dataclasses.field(default=name)),
+              ("max_episode_steps", Optional[int], dataclasses.field(default=None))]
+    return dataclasses.make_dataclass(f"Plugin_env_{name}".replace("-", "_"), fields)
 
 
 _warned: set[str] = set()
@@ -102,7 +205,7 @@ def register_plugin_nodes() -> dict[str, list[str]]:
         for name in registry.plugin_names():
             try:
                 obj = registry.get(name)
-                node = node_for(obj, group, name)
+                node = plugin_env_node(name) if group == "env" else node_for(obj, group, name)
             except PluginLoadError as exc:
                 _warn_once(f"ibrl: skipping {exc}")
                 continue

@@ -1,5 +1,7 @@
 # @package _global_
 # A kernel agent: RBF history kernel, global pool of K = 8, weighted mean, eq. 2 update.
+# Generated from PRESETS['kernel'] in ibrl/agents/presets.py by `python -m ibrl.experiment.schema`;
+# edit the preset there, not this file.
 defaults:
   - /schema/agent/instance@agent
   - override /metric: rbf

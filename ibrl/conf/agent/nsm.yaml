@@ -1,5 +1,7 @@
 # @package _global_
 # McCallum (1995) NSM: match length, per-action pools of K = 8, plain mean, NSM update.
+# Generated from PRESETS['nsm'] in ibrl/agents/presets.py by `python -m ibrl.experiment.schema`;
+# edit the preset there, not this file.
 defaults:
   - /schema/agent/instance@agent
   - override /metric: nsm

@@ -1,3 +1,2 @@
-defaults:
-  - /schema/metric/hamming@_here_
-  - _self_
+# The fraction of equal features times action equality, with geometric decay.
+_target_: ibrl.metrics.HammingMetric

@@ -1,3 +1,2 @@
-defaults:
-  - /schema/metric/rbf@_here_
-  - _self_
+# A Gaussian kernel on the features times action equality, with geometric decay.
+_target_: ibrl.metrics.RBFMetric

@@ -1,6 +1,4 @@
-defaults:
-  - /schema/metric/wnnm@_here_
-  - _self_
-# Seed paper: global similarity weighs twice local similarity.
+# Ribeiro & Hemerly (1999). Seed paper: global similarity weighs twice local similarity.
+_target_: ibrl.metrics.WNNMMetric
 base_weight: 1.0
 local_weight: 0.5

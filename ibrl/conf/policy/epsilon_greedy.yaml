@@ -1,3 +1,1 @@
-defaults:
-  - /schema/policy/epsilon_greedy@_here_
-  - _self_
+_target_: ibrl.agents.EpsilonGreedy

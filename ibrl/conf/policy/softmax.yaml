@@ -1,3 +1,1 @@
-defaults:
-  - /schema/policy/softmax@_here_
-  - _self_
+_target_: ibrl.agents.Softmax

@@ -1,3 +1,2 @@
-defaults:
-  - /schema/update/nsm@_here_
-  - _self_
+# McCallum's update: every voter moves towards its own successor.
+_target_: ibrl.agents.NSMUpdate

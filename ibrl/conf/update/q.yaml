@@ -1,3 +1,2 @@
-defaults:
-  - /schema/update/q@_here_
-  - _self_
+# One-step Q-learning on the previous instance alone.
+_target_: ibrl.agents.QUpdate

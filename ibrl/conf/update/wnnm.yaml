@@ -1,3 +1,2 @@
-defaults:
-  - /schema/update/wnnm@_here_
-  - _self_
+# The seed's eq. 2: every neighbour moves towards the current target, by similarity.
+_target_: ibrl.agents.WNNMUpdate
