@@ -95,7 +95,7 @@ def _spelled_out_none(annotation: Any) -> Any:
             value = arg.from_config(None)
             hints = typing.get_type_hints(arg)
             fields = [(f.name, _field_type(hints.get(f.name), getattr(value, f.name)),
-                       _value_field(_plain(getattr(value, f.name)))) for f in dataclasses.fields(arg)]
+                       value_field(_plain(getattr(value, f.name)))) for f in dataclasses.fields(arg)]
             return dataclasses.make_dataclass(f"Node_{arg.__name__}", fields)
     return None
 
@@ -116,7 +116,8 @@ def _resolve(obj: Any) -> tuple[Any, str, dict]:
     return obj, target_of(obj), {}
 
 
-def _value_field(value: Any) -> dataclasses.Field:
+def value_field(value: Any) -> dataclasses.Field:
+    """A dataclass field defaulting to ``value`` (a fresh copy each time for lists and dicts)."""
     if isinstance(value, (list, dict)):
         return dataclasses.field(default_factory=lambda v=value: _plain(v))
     return dataclasses.field(default=value)
@@ -150,7 +151,7 @@ def node_for(obj: Any, group: str, name: str, skip: set[str] | frozenset = froze
                 nested = node_for(value, group, f"{name}_{p.name}")
                 fields.append((p.name, nested, dataclasses.field(default_factory=nested)))
             else:
-                fields.append((p.name, Any, _value_field(value)))
+                fields.append((p.name, Any, value_field(value)))
             continue
         default = p.default
         if default is p.empty:
@@ -164,9 +165,9 @@ def node_for(obj: Any, group: str, name: str, skip: set[str] | frozenset = froze
         default = _plain(default)
         if isinstance(default, list):
             fields.append((p.name, _field_type(hints.get(p.name), default) if hints.get(p.name) else Any,
-                           _value_field(default)))
+                           value_field(default)))
         elif isinstance(default, dict):
-            fields.append((p.name, Any, _value_field(default)))
+            fields.append((p.name, Any, value_field(default)))
         elif default is None or isinstance(default, _SIMPLE):
             fields.append((p.name, _field_type(hints.get(p.name), default), dataclasses.field(default=default)))
         # other defaults (objects) cannot be written in a config: leave them to the constructor

@@ -31,7 +31,6 @@ agent's spaces and seed are passed at instantiate time.
 from __future__ import annotations
 
 import dataclasses
-import typing
 import warnings
 from dataclasses import dataclass, field
 from importlib import resources
@@ -43,7 +42,7 @@ from hydra.utils import get_object
 from omegaconf import MISSING, OmegaConf
 
 from ibrl.core.errors import ConfigError
-from ibrl.experiment.plugins import Part, node_for, target_of
+from ibrl.experiment.plugins import Part, node_for, target_of, value_field
 
 # ------------------------------------------------------------- arbiter
 
@@ -266,7 +265,7 @@ def yaml_part_nodes(conf) -> dict[tuple[str, str], type]:
                 node = env_node(name, values.get("id"))
             else:
                 node = node_for(target, folder.name, name)
-            nodes[(folder.name, name)] = _with_defaults(node, values, f"{folder.name}/{path.name}")
+            nodes[(folder.name, name)] = _with_defaults(node, values, str(path))
     return nodes
 
 
@@ -276,23 +275,12 @@ def _with_defaults(node: type, values: dict, where: str) -> type:
     open_ended = values.get("_target_") == "ibrl.experiment.build.make_env"
     unknown = [k for k in values if k not in known and not open_ended]
     if unknown:
-        raise ConfigError(f"ibrl/conf/{where}: {unknown} are not parameters of {values['_target_']} "
+        raise ConfigError(f"{where}: {unknown} are not parameters of {values['_target_']} "
                           f"(it takes {sorted(k for k in known if k != '_target_')})")
-    fields = []
-    for f in dataclasses.fields(node):
-        if f.name in values:
-            value = values[f.name]
-            fields.append((f.name, f.type, field(default_factory=lambda v=value: _fresh(v)) if isinstance(value, (list, dict))
-                           else field(default=value)))
-        else:
-            fields.append((f.name, f.type, _copy_default(f)))
-    fields += [(k, Any, field(default_factory=lambda v=v: _fresh(v)) if isinstance(v, (list, dict)) else field(default=v))
-               for k, v in values.items() if k not in known]
+    fields = [(f.name, f.type, value_field(values[f.name]) if f.name in values else _copy_default(f))
+              for f in dataclasses.fields(node)]
+    fields += [(k, Any, value_field(v)) for k, v in values.items() if k not in known]  # make_env's **kwargs
     return dataclasses.make_dataclass(node.__name__, fields)
-
-
-def _fresh(value):
-    return typing.cast(Any, yaml.safe_load(yaml.safe_dump(value)))
 
 
 # ------------------------------------------------------------- registration
