@@ -5,7 +5,7 @@ Depends on numpy only.
 
 from ibrl.core.arbiter import LEARNER, Arbiter, Decision
 from ibrl.core.chain import Instance, InstanceChain
-from ibrl.core.check import MetricCheckError, check_metric
+from ibrl.core.check import MetricCheckError, check_metric, metric_checks, parametrize_with_checks
 from ibrl.core.encoders import Encoder, global_features_of, make_encoder, mark_global_features
 from ibrl.core.errors import (
     ChainFormatError,
@@ -21,6 +21,7 @@ from ibrl.core.errors import (
 )
 from ibrl.core.evaluation import EnvFigures, EvalEpisode, env_figures_for, register_env_figures
 from ibrl.core.params import Params
+from ibrl.core.persistence import load_chain, save_chain
 from ibrl.core.protocols import Agent, Behaviour, Estimator, Metric, Neighbourhood, Policy, PolicyContext, Selector, UpdateRule
 from ibrl.core.registry import AGENTS, ENVS, METRICS, UPDATES, Registry
 
@@ -31,5 +32,6 @@ __all__ = [
     "MetricStateError", "Neighbourhood", "ObservationError", "Params", "PluginLoadError", "Policy", "PolicyContext",
     "Registry", "Selector", "UnknownNameError", "UpdateRule", "InvalidActionError", "ResetNeeded",
     "EnvFigures", "EvalEpisode", "env_figures_for", "register_env_figures",
-    "check_metric", "global_features_of", "make_encoder", "mark_global_features",
+    "check_metric", "global_features_of", "load_chain", "save_chain", "make_encoder", "mark_global_features", "metric_checks",
+    "parametrize_with_checks",
 ]

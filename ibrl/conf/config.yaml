@@ -9,6 +9,7 @@ defaults:
   - policy: epsilon_greedy
   - agent: wnnm
   - experiment: khepera_paper
+  - override hydra/help: ibrl
   - _self_
 
 seed: 0

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/metric/hamming@_here_
-  - _self_

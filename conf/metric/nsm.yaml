@@ -1,3 +1,0 @@
-defaults:
-  - /schema/metric/nsm@_here_
-  - _self_

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/metric/rbf@_here_
-  - _self_

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/policy/epsilon_greedy@_here_
-  - _self_

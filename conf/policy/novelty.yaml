@@ -1,3 +1,0 @@
-defaults:
-  - /schema/policy/novelty@_here_
-  - _self_

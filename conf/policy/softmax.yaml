@@ -1,3 +1,0 @@
-defaults:
-  - /schema/policy/softmax@_here_
-  - _self_

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/update/nsm@_here_
-  - _self_

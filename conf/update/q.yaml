@@ -1,3 +1,0 @@
-defaults:
-  - /schema/update/q@_here_
-  - _self_

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/update/wnnm@_here_
-  - _self_

@@ -1,3 +1,0 @@
-defaults:
-  - /schema/update/wnnm_lambda@_here_
-  - _self_

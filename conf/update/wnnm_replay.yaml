@@ -1,3 +1,0 @@
-defaults:
-  - /schema/update/wnnm_replay@_here_
-  - _self_

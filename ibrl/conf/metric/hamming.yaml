@@ -1,0 +1,2 @@
+# The fraction of equal features times action equality, with geometric decay.
+_target_: ibrl.metrics.HammingMetric

@@ -1,0 +1,2 @@
+# Eq. 2 online plus `sweeps` backward replays of each finished episode.
+_target_: ibrl.agents.WNNMReplayUpdate
