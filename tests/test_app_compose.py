@@ -310,8 +310,11 @@ def test_ibrl_help_hides_the_schema_groups(tmp_path):
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-m", "ibrl", "--help"], cwd=tmp_path, capture_output=True, text=True,
-                         check=True, timeout=120).stdout
-    groups = out.split("== Configuration groups ==")[1].split("== Config ==")[0]
+    done = subprocess.run([sys.executable, "-m", "ibrl", "--help"], cwd=tmp_path, capture_output=True, text=True,
+                          check=True, timeout=120)
+    groups = done.stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
     assert "agent: " in groups and "metric: " in groups and "update: " in groups
     assert "schema" not in groups and "hydra/" not in groups
+    # the plain YAML parts are read through their generated nodes (the search-path plugin is in
+    # place even in an editable install), not by Hydra's deprecated same-name schema matching
+    assert "validated against ConfigStore schema" not in done.stderr, done.stderr

@@ -37,9 +37,22 @@ RESUMABLE_PREFIXES = ("train.", "output.", "hydra.")
 
 
 def register() -> None:
-    """Schemas and plugin nodes into the ConfigStore (before composition; idempotent)."""
+    """Schemas and plugin nodes into the ConfigStore, and ibrl's search-path plugin into Hydra (idempotent).
+
+    Hydra discovers ``hydra_plugins.ibrl_config`` by walking the ``hydra_plugins``
+    namespace, which misses it in an editable install (``pip install -e .``: the
+    package is behind an import hook, not on a path); without it a plain YAML part
+    is matched to its node by Hydra's deprecated same-name schema matching (a
+    warning per part) instead of read through the node.  Registering the class
+    here makes both installs compose the same way.
+    """
+    from hydra.core.plugins import Plugins
+
+    from hydra_plugins.ibrl_config import IbrlGeneratedConfigs
+
     register_configs()
     register_plugin_nodes()
+    Plugins.instance().register(IbrlGeneratedConfigs)
 
 
 def resume_config(run_dir: Path, payload_config: dict, overrides: list[str]) -> DictConfig:
