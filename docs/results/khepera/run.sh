@@ -40,7 +40,8 @@ for room in paper shadow; do
     fi
     "$IBRL" -m "${overrides[@]}" env.room="$room" "${COMMON[@]}" hydra.sweep.dir="$SWEEP/$room/$name" > /dev/null
   done
-  "$IBRL_REPORT" "$SWEEP/$room" --out "$OUT/$room" --ignore hydra.launcher.n_jobs env.room --metrics \
+  "$IBRL_REPORT" "$SWEEP/$room" --out "$OUT/$room" --ignore hydra.launcher.n_jobs env.room \
+      --group-by agent policy._target_ policy.beta update._target_ update.sweeps update.gamma --metrics \
       final_distance_mm_mean min_distance_mm_mean starts_reached mean_light dance_turns_at_end \
       dance_turns_on_way reflex_activations collisions neighbour_purity neighbour_distinct_states \
       train_reflex_activations wall_seconds
