@@ -23,7 +23,8 @@ nav:
   - Reliability: reliability.md
   - Results:
       - Khepera comparison: results/khepera/README.md
-      - Khepera report table: results/khepera/report.md
+      - "Khepera report: the paper room": results/khepera/paper/report.md
+      - "Khepera report: the shadow room": results/khepera/shadow/report.md
       - "Khepera: longer training": results/khepera/longer/report.md
       - POMDP comparison table: results/comparison/README.md
       - "POMDP comparison: full report": results/comparison/report.md
