@@ -1,16 +1,30 @@
 #!/usr/bin/env bash
-# Regenerate the comparison table (issue #5): every shipped .POMDP problem, the Khepera light
-# room and highway-env x {nsm, wnnm, kernel, tabular_q, window_q k=1,2,3, random} x seeds 0-9,
-# then ibrl-report into docs/results/comparison/.  Run from the repository root:
-#     bash docs/results/comparison/run.sh    # 560 runs: ~75 CPU-minutes, ~40 min on 2 cores
-# (highway alone is 80 runs of ~45 s; PROBLEMS="..." runs a subset into the same sweep folder).
-# IBRL / IBRL_REPORT / SWEEPS / JOBS override the commands, the sweep folder and the parallelism.
+# Regenerate the comparison table (issues #5, #10): every shipped .POMDP problem x
+# {nsm, wnnm, kernel, tabular_q, window_q k=1,2,3, random} and the VARIANTS below (the new update
+# and exploration options, .POMDP problems only) x seeds 0-9, then ibrl-report into $OUT
+# (docs/results/comparison/).  Run from the repository root:
+#     bash docs/results/comparison/run.sh    # 550 runs of a few seconds each
+# The Khepera light room and highway-env rows (report_khepera_highway.*) come from an earlier run
+# of the eight agents only; regenerate them, e.g. into /tmp/kh, with
+#     PROBLEMS="khepera highway" OUT=/tmp/kh bash docs/results/comparison/run.sh   # ~60 CPU-minutes
+# (every figure is per problem, so a report of some problems equals those problems' sections of
+# a joint one).  VARIANTS_ONLY=1 runs only the variants (into the same sweep folder, beside the
+# eight agents' runs of an earlier call).  IBRL / IBRL_REPORT / SWEEPS / OUT / JOBS override the
+# commands, the sweep folder, the report folder and the parallelism.
 set -euo pipefail
 IBRL=${IBRL:-.venv/bin/ibrl}
 IBRL_REPORT=${IBRL_REPORT:-.venv/bin/ibrl-report}
 SWEEPS=${SWEEPS:-multirun/comparison}
+OUT=${OUT:-docs/results/comparison}
 JOBS=${JOBS:-2}
-PROBLEMS=${PROBLEMS:-"mccallum_maze cheese_maze maze4x3 tiger shuttle khepera highway"}
+PROBLEMS=${PROBLEMS:-"mccallum_maze cheese_maze maze4x3 tiger shuttle"}
+VARIANTS_ONLY=${VARIANTS_ONLY:-0}
+
+# The new update and exploration options (issue #10), each "name: overrides"; their settings were
+# chosen on seeds 100-109 by tune_variants.sh (README.md, "New update and exploration options").
+VARIANTS=("wnnm_replay: agent=wnnm update=wnnm_replay update.sweeps=3"
+          "wnnm_novelty: agent=wnnm policy=novelty policy.beta=0.3"
+          "nsm_novelty: agent=nsm policy=novelty policy.beta=BETA_NSM_TBD")
 
 # Shared by every run: no checkpoints or per-run plots (the report draws the curves).  The
 # experiment (and with it the training budget) is per problem, in settings() below.
@@ -42,11 +56,23 @@ settings() {  # per-problem experiment and evaluation settings
 for p in $PROBLEMS; do
   line=$(settings "$p")  # an unknown problem stops the script here (set -e)
   read -r -a extra <<< "$line"
-  "$IBRL" -m env="$p" agent=nsm,wnnm,kernel,tabular_q,random "${COMMON[@]}" "${extra[@]}" \
-      hydra.sweep.dir="$SWEEPS/$p/agents"
-  "$IBRL" -m env="$p" agent=window_q agent.k=1,2,3 "${COMMON[@]}" "${extra[@]}" \
-      hydra.sweep.dir="$SWEEPS/$p/window_q"
+  if [ "$VARIANTS_ONLY" != 1 ]; then
+    "$IBRL" -m env="$p" agent=nsm,wnnm,kernel,tabular_q,random "${COMMON[@]}" "${extra[@]}" \
+        hydra.sweep.dir="$SWEEPS/$p/agents"
+    "$IBRL" -m env="$p" agent=window_q agent.k=1,2,3 "${COMMON[@]}" "${extra[@]}" \
+        hydra.sweep.dir="$SWEEPS/$p/window_q"
+  fi
+  case "$p" in khepera|highway) continue ;; esac  # the variants were chosen on the .POMDP problems
+  for v in "${VARIANTS[@]}"; do
+    read -r -a overrides <<< "${v#*:}"
+    "$IBRL" -m env="$p" "${overrides[@]}" "${COMMON[@]}" "${extra[@]}" \
+        hydra.sweep.dir="$SWEEPS/$p/${v%%:*}"
+  done
 done
 
-"$IBRL_REPORT" "$SWEEPS" --out docs/results/comparison --group-by agent agent.k --section-by env.id \
-    --steps-to-target --metrics eval_return_mean steps_to_criterion steps_to_target eval_return_best wall_seconds
+# agent.update.sweeps / agent.policy.beta exist only in the variants' configs, so the eight
+# agents keep their labels (agent=nsm, agent=window_q agent.k=2) and a variant reads
+# agent=wnnm agent.update.sweeps=3 or agent=nsm agent.policy.beta=0.3
+"$IBRL_REPORT" "$SWEEPS" --out "$OUT" --group-by agent agent.k agent.update.sweeps agent.policy.beta \
+    --section-by env.id --steps-to-target \
+    --metrics eval_return_mean steps_to_criterion steps_to_target eval_return_best wall_seconds
