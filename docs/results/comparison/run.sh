@@ -24,7 +24,7 @@ VARIANTS_ONLY=${VARIANTS_ONLY:-0}
 # chosen on seeds 100-109 by tune_variants.sh (README.md, "New update and exploration options").
 VARIANTS=("wnnm_replay: agent=wnnm update=wnnm_replay update.sweeps=3"
           "wnnm_novelty: agent=wnnm policy=novelty policy.beta=0.3"
-          "nsm_novelty: agent=nsm policy=novelty policy.beta=BETA_NSM_TBD")
+          "nsm_novelty: agent=nsm policy=novelty policy.beta=0.3")
 
 # Shared by every run: no checkpoints or per-run plots (the report draws the curves).  The
 # experiment (and with it the training budget) is per problem, in settings() below.

@@ -2,8 +2,9 @@
 # Choose the settings of the new update/exploration variants of the comparison (issue #10) on
 # seeds 100-109 ONLY (the table reports seeds 0-9): every shipped .POMDP problem, with the
 # per-problem settings of run.sh, x {wnnm + update=wnnm_replay update.sweeps=1,3;
-# wnnm, nsm + policy=novelty policy.beta=0.3,1} = 300 runs, then ibrl-report into
-# $SWEEPS (default multirun/comparison_tuning).  Run from the repository root:
+# wnnm, nsm + policy=novelty policy.beta=0.3,1} = 300 runs, then ibrl-report into $SWEEPS
+# (default multirun/comparison_tuning), its report.csv copied to tuning.csv here.  Run from
+# the repository root:
 #     bash docs/results/comparison/tune_variants.sh
 # The chosen settings are the VARIANTS of run.sh; the numbers are in README.md.
 set -euo pipefail
@@ -27,5 +28,6 @@ for p in $PROBLEMS; do
       hydra.sweep.dir="$SWEEPS/$p/novelty"
 done
 
-"$IBRL_REPORT" "$SWEEPS" --group-by agent update update.sweeps policy policy.beta --section-by env.id \
+"$IBRL_REPORT" "$SWEEPS" --group-by agent agent.update.sweeps agent.policy.beta --section-by env.id \
     --metrics eval_return_mean
+cp "$SWEEPS/report.csv" docs/results/comparison/tuning.csv
