@@ -23,7 +23,9 @@ from typing import Sequence
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.protocols import Neighbourhood
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
+from ibrl.metrics.suffix_index import SuffixIndex
 
 
 class HardMatchMetric(HistoryMetric):
@@ -128,6 +130,79 @@ class HardMatchMetric(HistoryMetric):
             i, t = i - 1, t - 1
         return total
 
+    # ------------------------------------------------------------ top-K path
+    def uniform_weight(self, chain) -> float | None:
+        """``w`` if every matching pair in ``chain`` has the same weight (the score is then a function of the match length), else None.
+
+        The top-K path (:meth:`top_k`) needs it; None makes :meth:`top_k`
+        decline.  Default None.
+        """
+        return None
+
+    def _start_keys(self, chain) -> None:
+        """Prepare :meth:`key` for ``chain`` without touching the dense path's state (default: nothing)."""
+
+    def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
+        """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
+
+        Same ids, scores, order and tie rule (ties towards the most recent),
+        computed from a :class:`~ibrl.metrics.suffix_index.SuffixIndex` over
+        the chain's key symbols without scoring every candidate.  Declines
+        (returns None, the caller then takes the dense path) when the score
+        is not a function of the match length (:meth:`uniform_weight` is
+        None, e.g. wnnm with local features), with ``include_current=False``,
+        and on a chain with a ``capacity``: a held instance's score may
+        depend on evicted instances (see :mod:`ibrl.metrics.base`), so an
+        index over the held window could not be exact, and one over the
+        whole history would defeat the capacity.  The decision depends only
+        on the parameters and the chain's settings, so a run takes one path
+        throughout.  Incremental when called after every append (the index
+        catches up lazily), independent of the dense path's state.
+        """
+        w = self.uniform_weight(chain)
+        if w is None or not (w > 0) or not self.include_current or chain.capacity is not None or len(chain) == 0:
+            return None
+        state = getattr(self, "_top_k_state", None)
+        if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
+            state = self._top_k_state = self._start_top_k(chain, k, pool, w)
+        index, symbols, key = state["index"], state["symbols"], self.key
+        pool_of, per_action = state["pool_of"], pool == "per_action"
+        for u in range(state["t"] + 1, chain.end):
+            action = int(chain.actions_buf[u])
+            if action == -1:
+                state["episode_start"] = u
+            k_u = key(chain, u)
+            symbol = symbols.get(k_u)
+            if symbol is None:
+                symbol = symbols[k_u] = len(symbols)
+            index.add(symbol, action if per_action else 0, pool_of)
+            state["t"] = u
+        held = index.query(chain.newest - state["episode_start"] + 1, state["level_score"], pool_of)
+        return _neighbourhood(held, k, per_action, chain.n_actions)
+
+    def _start_top_k(self, chain, k: int, pool: str, w: float) -> dict:
+        self._start_keys(chain)
+        per_action = pool == "per_action"
+        table = [0.0]
+
+        def level_score(m: int) -> float:
+            # the dense path adds w from the oldest matching pair on: the same float sums
+            while len(table) <= m:
+                table.append(table[-1] + w)
+            return table[m]
+
+        def pool_of(i: int) -> int:
+            return int(chain.actions_buf[i + 1]) if per_action else 0
+
+        index = SuffixIndex(chain.n_actions if per_action else 1, k if per_action else k + 1)
+        return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
+                "episode_start": chain.start, "level_score": level_score, "pool_of": pool_of}
+
+    def top_k_touched(self) -> int:
+        """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
+        state = getattr(self, "_top_k_state", None)
+        return 0 if state is None else state["index"].touched
+
     def index_size(self) -> int:
         """Number of time ids held by the hash index (for memory accounting)."""
         return sum(entry[1] for entry in getattr(self, "_index", {}).values())
@@ -135,7 +210,25 @@ class HardMatchMetric(HistoryMetric):
     def nbytes(self) -> int:
         """Bytes of numpy state held by this metric (index buffers and scratch)."""
         index = sum(entry[0].nbytes for entry in getattr(self, "_index", {}).values())
-        return index + getattr(self, "_dense", _EMPTY_VALS).nbytes
+        state = getattr(self, "_top_k_state", None)
+        suffix = 0 if state is None else state["index"].nbytes()
+        return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
+
+
+def _neighbourhood(held: list, k: int, per_action: bool, n_actions: int) -> Neighbourhood:
+    """:class:`Neighbourhood` from :meth:`SuffixIndex.query` output, in the order ``TopKSelector.select`` gives."""
+    if per_action:
+        ids = tuple(np.array([i for _, i in reversed(got)], dtype=np.int64) for got in held)
+        scores = tuple(np.array([s for s, _ in reversed(got)], dtype=np.float64) for got in held)
+        return Neighbourhood(ids, scores, False)
+    got = held[0]
+    if len(got) > k:  # more than k candidates: the selector's top k, ascending (score, recency)
+        chosen = got[k - 1 :: -1]
+    else:  # k or fewer: the selector keeps them all, in time order
+        chosen = sorted(got, key=lambda pair: pair[1])
+    ids = np.array([i for _, i in chosen], dtype=np.int64)
+    scores = np.array([s for s, _ in chosen], dtype=np.float64)
+    return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
 
 
 class NSMMetric(HardMatchMetric):
@@ -165,6 +258,9 @@ class NSMMetric(HardMatchMetric):
         return (int(chain.actions_buf[slot]), chain.features_buf[slot].tobytes())
 
     def weights(self, chain, cand_slots, slot):
+        return 1.0
+
+    def uniform_weight(self, chain) -> float:
         return 1.0
 
     def pair_weight(self, chain, si, st):
@@ -281,6 +377,16 @@ class WNNMMetric(HardMatchMetric):
             row = chain.features_buf[s_t].tolist()  # one call; Python indexing beats fancy indexing here
             self._packed[s_t] = sum(1 << (o + row[f]) for o, f in zip(self._offsets, self._local_list))
         return super().advance(chain, t, prev_ids, prev_scores)
+
+    def uniform_weight(self, chain) -> float | None:
+        """``base_weight`` when no local feature can add to it (the chain has none, or ``local_weight == 0``), else None."""
+        if chain.n_features == len(self._resolve(chain)) or self.local_weight == 0:
+            return float(self.base_weight)  # what the dense path adds: base + local * 0
+        return None
+
+    def _start_keys(self, chain) -> None:
+        self._global = self._resolve(chain)
+        self._global_list = self._global.tolist()
 
     def key(self, chain, slot: int):
         row = chain.features_buf[slot].tolist()
