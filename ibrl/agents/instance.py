@@ -10,6 +10,12 @@ One step of the loop, after the environment answered action ``a_t``::
     update.end_episode(chain)                   # only when the episode ended
     a_{t+1} = policy.select(Q(s_t), greedy, PolicyContext(chain, N_t))
 
+When the metric offers ``top_k`` (an exact shortcut, see
+:meth:`ibrl.metrics.HistoryMetric.top_k`) and the selector a
+``top_k_request``, the two middle lines are one ``metric.top_k(chain, k,
+pool)`` call with the same result; set ``agent.use_top_k = False`` to force
+the two-call path.
+
 The action recorded is the one the environment executed: when a reflex
 behaviour replaced the agent's proposal, pass it as ``executed_action`` and
 the agent learns from what really happened.
@@ -97,10 +103,20 @@ class InstanceAgent(BaseAgent):
         self._previous = None
         self.true_states = TrueStateStore()  # aligned with the chain's time ids, evicted with it
 
+    #: Use the metric's exact ``top_k`` shortcut when metric and selector offer it (False: always score and select).
+    use_top_k: bool = True
+
     def _evaluate_newest(self) -> np.ndarray:
         chain = self.chain
-        positions, scores = self.metric.sparse_scores(chain)
-        neighbourhood = self.selector.select(chain, positions, scores)
+        neighbourhood = None
+        if self.use_top_k:
+            request = getattr(self.selector, "top_k_request", None)
+            shortcut = getattr(self.metric, "top_k", None)
+            if request is not None and shortcut is not None and (spec := request()) is not None:
+                neighbourhood = shortcut(chain, *spec)
+        if neighbourhood is None:
+            positions, scores = self.metric.sparse_scores(chain)
+            neighbourhood = self.selector.select(chain, positions, scores)
         q = self.estimator.estimate(chain, neighbourhood)
         chain.q_buf[chain.slot_of(chain.newest)] = q
         self._neighbourhood = neighbourhood

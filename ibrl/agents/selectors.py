@@ -52,6 +52,16 @@ class TopKSelector(Params):
         if self.pool not in ("global", "per_action"):
             raise ConfigError(f"selector: pool must be 'global' or 'per_action', got {self.pool!r}")
 
+    def top_k_request(self) -> tuple[int, str] | None:
+        """``(k, pool)``: what a metric's ``top_k(chain, k, pool)`` must match to stand in for :meth:`select`.
+
+        None for a subclass that overrides :meth:`select` (its choice is no
+        longer "the top k of the pool").
+        """
+        if type(self).select is not TopKSelector.select:
+            return None
+        return int(self.k), self.pool
+
     def select(self, chain, positions: np.ndarray, scores: np.ndarray) -> Neighbourhood:
         """Neighbours of the newest instance from ``Metric.sparse_scores`` output.
 

@@ -20,8 +20,10 @@ under their own names, and two methods are abstract:
   fast path is checked against.
 
 Optional: :meth:`HistoryMetric.validate` (parameter checks, run at
-construction), :meth:`HistoryMetric.start_chain` (per-chain state) and
-:meth:`HistoryMetric.scores_are_positive` (a speed hint).
+construction), :meth:`HistoryMetric.start_chain` (per-chain state),
+:meth:`HistoryMetric.scores_are_positive` (a speed hint) and
+:meth:`HistoryMetric.top_k` (an exact shortcut for the neighbours, which
+agents use when it answers).
 
 What the base does
 ------------------
@@ -193,6 +195,21 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         these parameters.
         """
         return False
+
+    def top_k(self, chain, k: int, pool: str):
+        """Optional capability: the neighbours of the newest instance without the score vector, or None.
+
+        Must return exactly what ``TopKSelector(k, pool).select(chain,
+        *self.sparse_scores(chain))`` returns (the same
+        :class:`~ibrl.core.protocols.Neighbourhood`: ids, scores and their
+        order, ties towards the most recent), or None to decline, in which
+        case the caller takes the dense path.  Declining must depend only on
+        the parameters and the chain's settings, so that a run never mixes
+        the two paths.  ``pool`` is ``"global"`` or ``"per_action"``, ``k >=
+        1``.  Default: None (no shortcut).  :class:`InstanceAgent` calls it
+        after every append when its selector is a plain ``TopKSelector``.
+        """
+        return None
 
     # ------------------------------------------------------------ fast path
     def _restart(self, chain) -> None:

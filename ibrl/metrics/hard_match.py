@@ -166,7 +166,7 @@ class HardMatchMetric(HistoryMetric):
         if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
             state = self._top_k_state = self._start_top_k(chain, k, pool, w)
         index, symbols, key = state["index"], state["symbols"], self.key
-        pool_of, per_action = state["pool_of"], pool == "per_action"
+        per_action = pool == "per_action"
         for u in range(state["t"] + 1, chain.end):
             action = int(chain.actions_buf[u])
             if action == -1:
@@ -175,28 +175,17 @@ class HardMatchMetric(HistoryMetric):
             symbol = symbols.get(k_u)
             if symbol is None:
                 symbol = symbols[k_u] = len(symbols)
-            index.add(symbol, action if per_action else 0, pool_of)
+            index.add(symbol, action if per_action else 0)
             state["t"] = u
-        held = index.query(chain.newest - state["episode_start"] + 1, state["level_score"], pool_of)
+        held = index.query(chain.newest - state["episode_start"] + 1, state["level_scores"], w)
         return _neighbourhood(held, k, per_action, chain.n_actions)
 
     def _start_top_k(self, chain, k: int, pool: str, w: float) -> dict:
         self._start_keys(chain)
         per_action = pool == "per_action"
-        table = [0.0]
-
-        def level_score(m: int) -> float:
-            # the dense path adds w from the oldest matching pair on: the same float sums
-            while len(table) <= m:
-                table.append(table[-1] + w)
-            return table[m]
-
-        def pool_of(i: int) -> int:
-            return int(chain.actions_buf[i + 1]) if per_action else 0
-
         index = SuffixIndex(chain.n_actions if per_action else 1, k if per_action else k + 1)
         return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
-                "episode_start": chain.start, "level_score": level_score, "pool_of": pool_of}
+                "episode_start": chain.start, "level_scores": [0.0]}
 
     def top_k_touched(self) -> int:
         """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
@@ -215,19 +204,31 @@ class HardMatchMetric(HistoryMetric):
         return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
 
 
-def _neighbourhood(held: list, k: int, per_action: bool, n_actions: int) -> Neighbourhood:
+def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Neighbourhood:
     """:class:`Neighbourhood` from :meth:`SuffixIndex.query` output, in the order ``TopKSelector.select`` gives."""
+    held_ids, held_scores = held
     if per_action:
-        ids = tuple(np.array([i for _, i in reversed(got)], dtype=np.int64) for got in held)
-        scores = tuple(np.array([s for s, _ in reversed(got)], dtype=np.float64) for got in held)
-        return Neighbourhood(ids, scores, False)
-    got = held[0]
-    if len(got) > k:  # more than k candidates: the selector's top k, ascending (score, recency)
-        chosen = got[k - 1 :: -1]
+        # one array per column, the actions' slices of it, each ascending (score, recency)
+        flat_ids, flat_scores, bounds = [], [], [0]
+        for ids, scores in zip(held_ids, held_scores):
+            flat_ids += ids[::-1]
+            flat_scores += scores[::-1]
+            bounds.append(len(flat_ids))
+        all_ids = np.array(flat_ids, dtype=np.int64)
+        all_scores = np.array(flat_scores, dtype=np.float64)
+        ids_out, scores_out = [], []
+        for lo, hi in zip(bounds, bounds[1:]):
+            ids_out.append(all_ids[lo:hi])
+            scores_out.append(all_scores[lo:hi])
+        return Neighbourhood(tuple(ids_out), tuple(scores_out), False)
+    ids, scores = held_ids[0], held_scores[0]
+    if len(ids) > k:  # more than k candidates: the selector's top k, ascending (score, recency)
+        ids, scores = ids[k - 1 :: -1], scores[k - 1 :: -1]
     else:  # k or fewer: the selector keeps them all, in time order
-        chosen = sorted(got, key=lambda pair: pair[1])
-    ids = np.array([i for _, i in chosen], dtype=np.int64)
-    scores = np.array([s for s, _ in chosen], dtype=np.float64)
+        order = sorted(range(len(ids)), key=ids.__getitem__)
+        ids, scores = [ids[j] for j in order], [scores[j] for j in order]
+    ids = np.array(ids, dtype=np.int64)
+    scores = np.array(scores, dtype=np.float64)
     return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
 
 

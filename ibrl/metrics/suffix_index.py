@@ -65,13 +65,15 @@ class SuffixIndex:
         self.next_sibling = array("i", [-1])
         self.prev_sibling = array("i", [-1])
         self.block = array("i", [-1])  # offset of the state's caches in ``caches``, -1: small
-        self.sub = array("i", [0])  # positions registered in the subtree
+        # positions registered in the subtree, counted while the state is small (so a byte does up to 254)
+        self.sub = array("B" if cache < 255 else "i", [0])
         self.is_clone = bytearray(b"\x01")  # the root owns no position either
         # per edge (transition of the automaton)
-        self.edge_symbol = array("i")
+        self.edge_symbol = array("h")  # widened to "i" when a symbol >= 2**15 arrives
         self.edge_target = array("i")
         self.edge_next = array("i")
         self.caches = array("i")
+        self.pools = bytearray() if n_pools < 255 else array("i")  # per position: 1 + its pool (0: none)
         self.last = 0  # state of the newest prefix
         self.size = 0  # positions added (the next time id)
         self.touched = 0  # positions looked at by the last query (for benchmarks)
@@ -179,40 +181,42 @@ class SuffixIndex:
                 c = next_sibling[c]
         return out
 
-    def _make_big(self, state: int, pool_of) -> None:
+    def _make_big(self, state: int) -> None:
         """Give ``state`` its caches, from its (small) subtree."""
         b = self.block[state] = len(self.caches)
         caches, width = self.caches, self.cache + 1
         caches.extend([0] * self.block_size)
+        pools = self.pools
         for i in sorted(self._positions(state, -1, self.size)):
-            p = pool_of(i)
+            p = pools[i] - 1
             if p >= 0:
                 base = b + p * width
                 n = caches[base]
                 caches[base + 1 + n % self.cache] = i
                 caches[base] = n + 1
 
-    def add(self, symbol: int, previous_pool: int, pool_of) -> None:
-        """Append the next instance (time id :attr:`size`) with ``symbol``.
+    def add(self, symbol: int, previous_pool: int) -> None:
+        """Append the next instance (time id :attr:`size`) with ``symbol`` (an int >= 0).
 
         ``previous_pool`` is the pool the previous position votes in, now
-        that its successor is known (-1: it votes in none); ``pool_of(i)``
-        gives it for any earlier position (used when a state turns big).
-        The previous position is registered first, then the automaton is
-        extended, so a query right after sees the positions ``< size - 1``
-        of the new ``size``... i.e. every position before the newest.
+        that its successor is known (``0 .. n_pools - 1``, or -1: none; at
+        most 254).  The previous position is registered first, then the
+        automaton is extended: a query right after sees every position
+        before the newest.
         """
         if self.size:
-            self._register(self.size - 1, previous_pool, pool_of)
+            self.pools.append(previous_pool + 1)
+            self._register(self.size - 1, previous_pool)
+        if symbol >= 32767 and self.edge_symbol.typecode == "h":
+            self.edge_symbol = array("i", self.edge_symbol)
         self._extend(symbol)
         self.size += 1
 
-    def _register(self, i: int, pool: int, pool_of) -> None:
+    def _register(self, i: int, pool: int) -> None:
         sub, block, link, caches = self.sub, self.block, self.link, self.caches
         width, cache, threshold = self.cache + 1, self.cache, self.cache
         x = self.last  # the state of prefix i
         while x > 0:  # the root's level scores 0: it needs no counts
-            s = sub[x] = sub[x] + 1
             b = block[x]
             if b >= 0:
                 if pool >= 0:
@@ -220,76 +224,90 @@ class SuffixIndex:
                     n = caches[base]
                     caches[base + 1 + n % cache] = i
                     caches[base] = n + 1
-            elif s >= threshold:
-                self._make_big(x, pool_of)
+            else:
+                s = sub[x] = sub[x] + 1
+                if s >= threshold:
+                    self._make_big(x)
             x = link[x]
 
     # ---------------------------------------------------------------- query
-    def query(self, episode_length: int, level_score, pool_of) -> list:
-        """Per pool, the ``cache`` best ``(score, position)`` for the newest position, best first.
+    def query(self, episode_length: int, level_scores: list, weight: float) -> tuple[list, list]:
+        """Per pool, the ``cache`` best positions for the newest one and their scores, best first.
 
-        Order: descending score, ties towards the most recent (descending
+        Returns ``(ids, scores)``: one list per pool each, ordered by
+        descending score, ties towards the most recent (descending
         position).  ``episode_length`` caps the match (no match crosses an
-        episode start); ``level_score(m)`` is the score of match length
-        ``m`` (strictly increasing); ``pool_of(i)`` the pool of position
-        ``i`` (-1: none).  A pool holds fewer when fewer candidates exist.
+        episode start).  ``level_scores[m]`` is the score of match length
+        ``m``: the running float sum of ``weight`` (> 0), as the dense path
+        adds it; the list is extended in place as longer matches appear.
+        A pool holds fewer when fewer candidates exist.
         """
-        length, link, block, caches, is_clone = self.length, self.link, self.block, self.caches, self.is_clone
-        n_pools, cache, width = self.n_pools, self.cache, self.cache + 1
+        length, link, block, caches, pools = self.length, self.link, self.block, self.caches, self.pools
+        cache, width, last = self.cache, self.cache + 1, self.last
         newest = self.size - 1
-        held = [[] for _ in range(n_pools)]
-        taken: set = set()
-        open_pools = n_pools
+        held_ids = [[] for _ in range(self.n_pools)]
+        held_scores = [[] for _ in range(self.n_pools)]
+        open_pools = list(range(self.n_pools))
+        taken = set()
         touched = 0
-        v = self.last
+        v = last
         while length[link[v]] >= episode_length:
             v = link[v]
         m = episode_length
         prev = -1
+        # Levels are nested subtrees, deepest (longest match) first: everything held so far
+        # lies inside the current level's subtree and scores more than its new positions.
         while v > 0 and open_pools:
-            score = level_score(m)
             b = block[v]
+            while len(level_scores) <= m:
+                level_scores.append(level_scores[-1] + weight)
+            score = level_scores[m]
             if b >= 0:
-                for p in range(n_pools):
-                    got = held[p]
-                    need = cache - len(got)
-                    if need <= 0:
-                        continue
+                for p in open_pools[:]:
                     base = b + p * width
-                    n = caches[base]
-                    j = n - 1
-                    stop = max(n - cache, 0) - 1
-                    while j > stop and need:
-                        i = caches[base + 1 + j % cache]
-                        touched += 1
-                        if i not in taken:
-                            taken.add(i)
-                            got.append((score, i))
-                            need -= 1
-                        j -= 1
-                    if not need:
-                        open_pools -= 1
-            else:
+                    n = caches[base]  # pool p's positions in the subtree (all of them were counted)
+                    ids = held_ids[p]
+                    if n == len(ids):
+                        continue  # nothing new at this level: the held ones are all there is
+                    # the ring at base+1 .. base+cache, newest first: slots h-1 .. 0, then cache-1 .. h
+                    if n >= cache:
+                        h = n % cache
+                        recent = caches[base + h : base : -1] + caches[base + cache : base + h : -1]
+                    else:
+                        recent = caches[base + n : base : -1]
+                    touched += len(recent)
+                    need = cache - len(ids)
+                    if ids:
+                        new = [i for i in recent if i not in taken][:need]
+                    else:
+                        new = recent[:need].tolist()
+                    ids.extend(new)
+                    taken.update(new)
+                    held_scores[p].extend([score] * len(new))
+                    if len(ids) == cache:
+                        open_pools.remove(p)
+            elif v != last or self.first_child[v] != -1:  # the newest's own state holds only the newest
                 found = self._positions(v, prev, newest)
                 touched += len(found)
                 found.sort(reverse=True)
                 for i in found:
-                    p = pool_of(i)
+                    p = pools[i] - 1
                     if p >= 0:
-                        got = held[p]
-                        if len(got) < cache:
+                        ids = held_ids[p]
+                        if len(ids) < cache:
+                            ids.append(i)
                             taken.add(i)
-                            got.append((score, i))
-                            if len(got) == cache:
-                                open_pools -= 1
+                            held_scores[p].append(score)
+                            if len(ids) == cache:
+                                open_pools.remove(p)
             prev = v
             v = link[v]
             m = length[v]
         self.touched = touched
-        return held
+        return held_ids, held_scores
 
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""
         arrays = (self.length, self.link, self.edge_head, self.first_child, self.next_sibling, self.prev_sibling,
                   self.block, self.sub, self.edge_symbol, self.edge_target, self.edge_next, self.caches)
-        return sum(a.itemsize * len(a) for a in arrays) + len(self.is_clone)
+        return sum(a.itemsize * len(a) for a in arrays) + len(self.is_clone) + len(self.pools)
