@@ -1,0 +1,243 @@
+"""The top-K path (``metric.top_k``) equals the brute-force reference's top K, and agents act identically with it.
+
+The reference is the selector's top K of ``reference_scores`` (the
+recursion walking both histories back), and an independent plain-Python
+statement of the rule (descending score, ties towards the most recent; a
+global pool with at most k candidates keeps them all in time order).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from ibrl.agents import make_agent
+from ibrl.agents.selectors import TopKSelector
+from ibrl.core import InstanceChain, mark_global_features
+from ibrl.metrics import NSMMetric, WNNMMetric
+
+# ----------------------------------------------------------------- streams
+
+
+@st.composite
+def streams(draw):
+    """``(n_features, n_actions, items)``; an item is ``(action or None, features, reward)``, None opens an episode.
+
+    Tiny alphabets, several episodes, and copies of earlier stretches (long repeats).
+    """
+    n_features = draw(st.integers(1, 3))
+    n_actions = draw(st.integers(1, 3))
+    alphabet = draw(st.integers(1, 3))
+    seed = draw(st.integers(0, 2**32 - 1))
+    n_steps = draw(st.integers(1, 160))
+    episode_rate = draw(st.sampled_from([0.0, 0.02, 0.1, 0.4]))
+    repeat_rate = draw(st.sampled_from([0.0, 0.05, 0.2]))
+    rng = np.random.default_rng(seed)
+    items: list = []
+    while len(items) < n_steps:
+        if len(items) > 4 and rng.random() < repeat_rate:
+            lo = int(rng.integers(0, len(items) - 2))
+            hi = int(rng.integers(lo + 1, len(items)))
+            # a copy of an earlier stretch, minus its episode starts (they stay where they were)
+            items += [item for item in items[lo:hi] if item[0] is not None][: n_steps - len(items)]
+            continue
+        feats = rng.integers(0, alphabet, n_features)
+        if not items or rng.random() < episode_rate:
+            items.append((None, feats, 0.0))
+        else:
+            items.append((int(rng.integers(0, n_actions)), feats, float(rng.integers(0, 2))))
+    return n_features, n_actions, items
+
+
+def _feed(chain, item):
+    action, feats, reward = item
+    if action is None:
+        chain.begin_episode(feats)
+    else:
+        chain.append(action, feats, reward)
+
+
+def _rule_top_k(chain, dense, k, pool):
+    """The documented rule in plain Python, on a dense score vector (time ids, scores) per action."""
+    ids = [chain.start + j for j, s in enumerate(dense.tolist()) if s > 0]
+    scores = {i: float(dense[i - chain.start]) for i in ids}
+    if pool == "global":
+        if len(ids) > k:
+            ids = sorted(ids, key=lambda i: (scores[i], i))[-k:]
+        return [(ids, [scores[i] for i in ids])] * chain.n_actions
+    out = []
+    for a in range(chain.n_actions):
+        voters = [i for i in ids if int(chain.actions_buf[chain.slot_of(i + 1)]) == a]
+        top = sorted(voters, key=lambda i: (scores[i], i))[-k:]
+        out.append((top, [scores[i] for i in top]))
+    return out
+
+
+def _as_lists(neighbourhood):
+    return [(ids.tolist(), s.tolist()) for ids, s in zip(neighbourhood.ids, neighbourhood.scores)]
+
+
+METRICS = {
+    "nsm": lambda: NSMMetric(),
+    "nsm-no-reward": lambda: NSMMetric(match_reward=False),
+    "wnnm-global-only": lambda: WNNMMetric(global_features=[0, 1, 2], base_weight=0.5),
+    "wnnm-local-weight-0": lambda: WNNMMetric(global_features=[0], base_weight=2.0, local_weight=0.0),
+    "wnnm-reward": lambda: WNNMMetric(global_features=[0, 1, 2], base_weight=1.0, match_reward=True),
+}
+
+
+def _chain(n_features, n_actions, capacity=None):
+    return InstanceChain(n_features, n_actions, capacity=capacity, feature_dtype=np.int64)
+
+
+def _fit(make, n_features):
+    """The metric, with wnnm's global features cut to the chain's width."""
+    metric = make()
+    if isinstance(metric, WNNMMetric):
+        metric.global_features = [g for g in metric.global_features if g < n_features] or [0]
+    return metric
+
+
+# ------------------------------------------------------------- properties
+
+
+@pytest.mark.parametrize("name", sorted(METRICS))
+@pytest.mark.parametrize("pool", ["global", "per_action"])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=streams(), k=st.integers(1, 9))
+def test_top_k_equals_reference_top_k(name, pool, stream, k):
+    n_features, n_actions, items = stream
+    chain = _chain(n_features, n_actions)
+    fast, dense = _fit(METRICS[name], n_features), _fit(METRICS[name], n_features)
+    selector = TopKSelector(k=k, pool=pool)
+    for step, item in enumerate(items):
+        _feed(chain, item)
+        got = fast.top_k(chain, k, pool)
+        uniform = dense.uniform_weight(chain) is not None
+        if not uniform:  # wnnm with local features that count: the shortcut declines, always
+            assert got is None
+            continue
+        assert got is not None
+        want = selector.select(chain, *dense.sparse_scores(chain))
+        # identical to the two-call path, arrays and order, bit for bit
+        assert got.pooled == want.pooled
+        assert _as_lists(got) == _as_lists(want), f"step {step}"
+        # and to the brute-force reference's top K under the documented rule (weights here sum exactly)
+        if step % 7 == 0 or step == len(items) - 1:
+            reference = _fit(METRICS[name], n_features).reference_scores(chain)
+            assert _as_lists(got) == _rule_top_k(chain, reference, k, pool), f"step {step}"
+
+
+@settings(max_examples=30, deadline=None)
+@given(stream=streams(), k=st.integers(1, 9), base=st.floats(0.01, 3.0), pool=st.sampled_from(["global", "per_action"]))
+def test_top_k_scores_are_the_dense_paths_float_sums(stream, k, base, pool):
+    """With a weight whose sums round, the shortcut still returns the dense path's exact floats."""
+    n_features, n_actions, items = stream
+    chain = _chain(n_features, n_actions)
+    glob = list(range(n_features))
+    fast, dense = WNNMMetric(global_features=glob, base_weight=base), WNNMMetric(global_features=glob, base_weight=base)
+    selector = TopKSelector(k=k, pool=pool)
+    for item in items:
+        _feed(chain, item)
+        assert _as_lists(fast.top_k(chain, k, pool)) == _as_lists(selector.select(chain, *dense.sparse_scores(chain)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(stream=streams(), k=st.integers(1, 9))
+def test_top_k_called_once_catches_up(stream, k):
+    """A metric that first meets a long chain catches up lazily and answers as one called after every append."""
+    n_features, n_actions, items = stream
+    chain = _chain(n_features, n_actions)
+    every = NSMMetric()
+    for item in items:
+        _feed(chain, item)
+        every.top_k(chain, k, "per_action")
+    late = NSMMetric()
+    assert _as_lists(late.top_k(chain, k, "per_action")) == _as_lists(every.top_k(chain, k, "per_action"))
+    # another k or pool, or another chain, starts over rather than mixing state
+    assert _as_lists(every.top_k(chain, k + 1, "global")) == _as_lists(
+        TopKSelector(k=k + 1, pool="global").select(chain, *NSMMetric().sparse_scores(chain)))
+
+
+def test_top_k_declines_where_it_cannot_be_exact():
+    """Capacity, the literal reading and local weights that count: None, so agents take the dense path."""
+    items = [(None, np.array([0, 1]), 0.0)] + [(a % 2, np.array([a % 3 % 2, 1]), 0.0) for a in range(30)]
+    capped, plain = _chain(2, 2, capacity=8), _chain(2, 2)
+    for item in items:
+        _feed(capped, item)
+        _feed(plain, item)
+    assert NSMMetric().top_k(capped, 3, "per_action") is None
+    assert NSMMetric(include_current=False).top_k(plain, 3, "per_action") is None
+    assert WNNMMetric(global_features=[0]).top_k(plain, 3, "global") is None  # local feature 1 counts
+    assert WNNMMetric(global_features=[0], base_weight=0.0, local_weight=0.0).top_k(plain, 3, "global") is None
+    assert WNNMMetric(global_features=[0], local_weight=0.0).top_k(plain, 3, "global") is not None
+
+    class Reversed(TopKSelector):
+        def select(self, chain, positions, scores):
+            return super().select(chain, positions[::-1].copy(), scores[::-1].copy())
+
+    assert Reversed(k=3).top_k_request() is None
+    assert TopKSelector(k=3, pool="per_action").top_k_request() == (3, "per_action")
+
+
+# ------------------------------------------------------------------ agents
+
+
+class Ring(gym.Env):
+    """The issue's ring: 50 states, actions +1, -1, stay; observation ``state % 7``; reward 1 at state 0."""
+
+    def __init__(self, episode_length=700):
+        self.observation_space = mark_global_features(gym.spaces.Discrete(7), (0,))
+        self.action_space = gym.spaces.Discrete(3)
+        self.episode_length = episode_length
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.state, self.t = int(self.np_random.integers(50)), 0
+        return self.state % 7, {}
+
+    def step(self, action):
+        self.state = (self.state + (1, -1, 0)[int(action)]) % 50
+        self.t += 1
+        return self.state % 7, float(self.state == 0), False, self.t >= self.episode_length, {}
+
+
+def _run(agent, n_steps, seed):
+    env = Ring()
+    obs, _ = env.reset(seed=seed)
+    action = agent.begin_episode(obs)
+    actions, values = [action], [agent.action_values()]
+    for _ in range(n_steps):
+        obs, reward, terminated, truncated, _ = env.step(action)
+        action = agent.step(obs, reward, terminated, truncated)
+        actions.append(action)
+        values.append(agent.action_values())
+        if terminated or truncated:
+            obs, _ = env.reset()
+            action = agent.begin_episode(obs)
+            actions.append(action)
+            values.append(agent.action_values())
+    return actions, np.array(values), agent.chain.q()
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("nsm", {}),
+    ("nsm", {"metric": {"match_reward": False}, "selector": {"k": 3}}),
+    ("wnnm", {}),
+    ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}),
+    ("nsm", {"capacity": 500}),  # declines: the same dense path on both sides
+])
+def test_agent_is_bit_identical_with_and_without_the_shortcut(name, overrides):
+    space, actions = Ring().observation_space, gym.spaces.Discrete(3)
+    fast = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
+    slow = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
+    slow.use_top_k = False
+    got, want = _run(fast, 3000, seed=11), _run(slow, 3000, seed=11)
+    assert got[0] == want[0]
+    assert np.array_equal(got[1], want[1])
+    assert np.array_equal(got[2], want[2])
+    # the shortcut really ran (or, with a capacity, really declined)
+    assert (getattr(fast.metric, "_top_k_state", None) is not None) == (overrides.get("capacity") is None)
+    assert getattr(slow.metric, "_top_k_state", None) is None
