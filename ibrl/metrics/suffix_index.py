@@ -60,13 +60,14 @@ class SuffixIndex:
         # per state (state 0 is the root)
         self.length = array("i", [0])
         self.link = array("i", [-1])
+        # transitions: the first one inline (most states have one or two), the others in a list
+        self.first_symbol = array("h", [0])  # widened to "i" when a symbol >= 2**15 arrives
+        self.first_target = array("i", [-1])  # -1: no transition at all
         self.edge_head = array("i", [-1])
         self.first_child = array("i", [-1])
         self.next_sibling = array("i", [-1])
-        self.prev_sibling = array("i", [-1])
-        self.block = array("i", [-1])  # offset of the state's caches in ``caches``, -1: small
-        # positions registered in the subtree, counted while the state is small (so a byte does up to 254)
-        self.sub = array("B" if cache < 255 else "i", [0])
+        # big state: offset of its caches in ``caches`` (>= 0); small: -1 - positions registered in its subtree
+        self.block = array("i", [-1])
         self.is_clone = bytearray(b"\x01")  # the root owns no position either
         # per edge (transition of the automaton)
         self.edge_symbol = array("h")  # widened to "i" when a symbol >= 2**15 arrives
@@ -82,86 +83,108 @@ class SuffixIndex:
     def _new_state(self, length: int, clone: bool) -> int:
         self.length.append(length)
         self.link.append(-1)
+        self.first_symbol.append(0)
+        self.first_target.append(-1)
         self.edge_head.append(-1)
         self.first_child.append(-1)
         self.next_sibling.append(-1)
-        self.prev_sibling.append(-1)
         self.block.append(-1)
-        self.sub.append(0)
         self.is_clone.append(1 if clone else 0)
         return len(self.length) - 1
 
-    def _edge(self, state: int, symbol: int) -> int:
+    def _target(self, state: int, symbol: int) -> int:
+        """The state reached from ``state`` on ``symbol``, -1 if none."""
+        target = self.first_target[state]
+        if target == -1 or self.first_symbol[state] == symbol:
+            return target
         edge_symbol, edge_next = self.edge_symbol, self.edge_next
         e = self.edge_head[state]
         while e != -1 and edge_symbol[e] != symbol:
             e = edge_next[e]
-        return e
+        return -1 if e == -1 else self.edge_target[e]
+
+    def _retarget(self, state: int, symbol: int, target: int) -> None:
+        """Point the existing transition of ``state`` on ``symbol`` at ``target``."""
+        if self.first_symbol[state] == symbol:
+            self.first_target[state] = target
+            return
+        e = self.edge_head[state]
+        while self.edge_symbol[e] != symbol:
+            e = self.edge_next[e]
+        self.edge_target[e] = target
 
     def _add_edge(self, state: int, symbol: int, target: int) -> None:
+        if self.first_target[state] == -1:
+            self.first_symbol[state] = symbol
+            self.first_target[state] = target
+            return
         self.edge_symbol.append(symbol)
         self.edge_target.append(target)
         self.edge_next.append(self.edge_head[state])
         self.edge_head[state] = len(self.edge_symbol) - 1
 
+    # The root keeps no child list: no enumeration starts there (its level scores 0), and it is
+    # the one state with a child per symbol, which would make a detach scan long.
     def _attach(self, child: int, parent: int) -> None:
         """Set ``link[child] = parent`` and put ``child`` first in ``parent``'s child list."""
         self.link[child] = parent
-        head = self.first_child[parent]
-        self.next_sibling[child] = head
-        self.prev_sibling[child] = -1
-        if head != -1:
-            self.prev_sibling[head] = child
-        self.first_child[parent] = child
+        if parent:
+            self.next_sibling[child] = self.first_child[parent]
+            self.first_child[parent] = child
 
     def _detach(self, child: int) -> None:
-        prev, nxt = self.prev_sibling[child], self.next_sibling[child]
-        if prev == -1:
-            self.first_child[self.link[child]] = nxt
-        else:
-            self.next_sibling[prev] = nxt
-        if nxt != -1:
-            self.prev_sibling[nxt] = prev
+        """Take ``child`` out of its parent's child list (a scan: child lists below the root are short)."""
+        parent = self.link[child]
+        if not parent:
+            return
+        next_sibling = self.next_sibling
+        c = self.first_child[parent]
+        if c == child:
+            self.first_child[parent] = next_sibling[child]
+            return
+        while next_sibling[c] != child:
+            c = next_sibling[c]
+        next_sibling[c] = next_sibling[child]
 
     def _extend(self, symbol: int) -> None:
         """Append ``symbol`` to the string (the standard online construction)."""
         length, link = self.length, self.link
         cur = self._new_state(length[self.last] + 1, False)
         p = self.last
-        e = -1
+        q = -1
         while p != -1:
-            e = self._edge(p, symbol)
-            if e != -1:
+            q = self._target(p, symbol)
+            if q != -1:
                 break
             self._add_edge(p, symbol, cur)
             p = link[p]
         if p == -1:
             self._attach(cur, 0)
         else:
-            q = self.edge_target[e]
             if length[p] + 1 == length[q]:
                 self._attach(cur, q)
             else:
                 clone = self._new_state(length[p] + 1, True)
+                self.first_symbol[clone] = self.first_symbol[q]
+                self.first_target[clone] = self.first_target[q]
                 f = self.edge_head[q]
                 while f != -1:
                     self._add_edge(clone, self.edge_symbol[f], self.edge_target[f])
                     f = self.edge_next[f]
                 # the clone's subtree is q's plus cur's (cur holds nothing registered yet)
-                self.sub[clone] = self.sub[q]
-                if self.block[q] >= 0:
-                    b = self.block[clone] = len(self.caches)
-                    self.caches.extend(self.caches[self.block[q] : self.block[q] + self.block_size])
+                b = self.block[q]
+                if b >= 0:
+                    self.block[clone] = len(self.caches)
+                    self.caches.extend(self.caches[b : b + self.block_size])
+                else:
+                    self.block[clone] = b
                 parent = link[q]
                 self._detach(q)
                 self._attach(clone, parent)
                 self._attach(q, clone)
                 self._attach(cur, clone)
-                while p != -1:
-                    e = self._edge(p, symbol)
-                    if e == -1 or self.edge_target[e] != q:
-                        break
-                    self.edge_target[e] = clone
+                while p != -1 and self._target(p, symbol) == q:
+                    self._retarget(p, symbol, clone)
                     p = link[p]
         self.last = cur
 
@@ -209,12 +232,13 @@ class SuffixIndex:
             self._register(self.size - 1, previous_pool)
         if symbol >= 32767 and self.edge_symbol.typecode == "h":
             self.edge_symbol = array("i", self.edge_symbol)
+            self.first_symbol = array("i", self.first_symbol)
         self._extend(symbol)
         self.size += 1
 
     def _register(self, i: int, pool: int) -> None:
-        sub, block, link, caches = self.sub, self.block, self.link, self.caches
-        width, cache, threshold = self.cache + 1, self.cache, self.cache
+        block, link, caches = self.block, self.link, self.caches
+        width, cache = self.cache + 1, self.cache
         x = self.last  # the state of prefix i
         while x > 0:  # the root's level scores 0: it needs no counts
             b = block[x]
@@ -224,10 +248,10 @@ class SuffixIndex:
                     n = caches[base]
                     caches[base + 1 + n % cache] = i
                     caches[base] = n + 1
+            elif b <= -cache:  # this position is the subtree's cache-th: keep caches from now on
+                self._make_big(x)
             else:
-                s = sub[x] = sub[x] + 1
-                if s >= threshold:
-                    self._make_big(x)
+                block[x] = b - 1
             x = link[x]
 
     # ---------------------------------------------------------------- query
@@ -308,6 +332,6 @@ class SuffixIndex:
 
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""
-        arrays = (self.length, self.link, self.edge_head, self.first_child, self.next_sibling, self.prev_sibling,
-                  self.block, self.sub, self.edge_symbol, self.edge_target, self.edge_next, self.caches)
+        arrays = (self.length, self.link, self.first_symbol, self.first_target, self.edge_head, self.first_child,
+                  self.next_sibling, self.block, self.edge_symbol, self.edge_target, self.edge_next, self.caches)
         return sum(a.itemsize * len(a) for a in arrays) + len(self.is_clone) + len(self.pools)
