@@ -1,24 +1,43 @@
-"""Cost per step of each metric and of the full agent step, against chain size.
+"""Cost per step of each metric and of the full agent step, against chain size, on two streams.
 
     python benchmarks/bench_metrics.py [--sizes 1000 10000 100000 1000000] [--measure 2000]
+                                       [--ring-sizes 10000 100000 1000000] [--streams robot ring]
 
-For each size N the chain is first filled to N instances with the metric's
-fast path (so the incremental state is what it would be in a run), then
-``--measure`` further steps are timed.  The brute-force reference (the
-recursion walking every candidate's history back, as public NSM code does)
-is timed on the same chain, where it finishes within the time budget, and
-the speed-up is printed beside it.  Memory is the chain's columns plus the
-metric's numpy state per held instance, and Python's allocation
-(tracemalloc) for the whole agent.
+**robot** (``benchmarks/stream.py``): a grid robot with Khepera-shaped
+observations; hard matches are rare, few candidates per step.  **ring**
+(issue 14): 50 states on a ring, actions 0 = +1, 1 = -1, 2 = stay, the
+observation is ``state % 7`` (marked global, so wnnm's key is (action,
+observation)), reward 1 at state 0; actions uniform from a seeded
+generator.  Heavily aliased: about N/21 instances share the newest one's
+key.
+
+For each size N the chain is first filled to N instances with the metric
+kept in step, then ``--measure`` further agent steps are timed on copies of
+that state, once with the top-K path (``metric.top_k``, forced on from the first
+instance) and once with the dense path (``agent.use_top_k = False``:
+``sparse_scores`` + ``selector.select``).  A default agent takes the dense
+path until the mean candidate count per step exceeds
+``HardMatchMetric.top_k_after_candidates`` (512), then the top-K path.  Columns: the agent step of both paths (µs, process
+CPU time, so other load on the machine inflates it less than wall time),
+``touched`` = positions the top-K query looked at per step, ``cand`` = the
+dense path's candidates (non-zero scores) at the last step, the
+brute-force reference (one ``reference_scores`` call, the recursion
+walking every candidate's history back, where it finishes within
+``--ref-budget``), and bytes per held instance (chain columns plus the
+metric's state) for each path.  The dense path on the ring is timed only
+up to ``--dense-max`` (filling it costs O(N²/21)).
+
+Compare runs only on the same machine; print ``os.getloadavg()`` (the
+script does) and run it under ``nice`` when the machine is shared.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import time
-import tracemalloc
 
 import gymnasium as gym
 import numpy as np
@@ -30,105 +49,159 @@ from ibrl.agents import make_agent  # noqa: E402
 from ibrl.core import mark_global_features  # noqa: E402
 
 
-def _space():
-    return mark_global_features(gym.spaces.MultiDiscrete(NVEC), (0, 1))
+def make_ring_stream(n_steps: int, seed: int = 0):
+    """Arrays ``(actions, features, rewards)`` of the ring stream; action -1 opens the (single) episode."""
+    rng = np.random.default_rng(seed)
+    drawn = rng.integers(0, 3, n_steps)
+    moves = np.array([1, -1, 0])[drawn]
+    moves[0] = 0
+    states = np.cumsum(moves) % 50  # the walk starts at state 0
+    actions = drawn.astype(np.int64)
+    actions[0] = -1
+    feats = (states % 7).astype(np.int8).reshape(-1, 1)
+    rewards = (states == 0).astype(np.float64)
+    return actions, feats, rewards
 
 
-def _agent(name):
+STREAMS = {
+    "robot": (lambda n: make_stream(n, seed=0), lambda: mark_global_features(gym.spaces.MultiDiscrete(NVEC), (0, 1))),
+    "ring": (lambda n: make_ring_stream(n, seed=0), lambda: mark_global_features(gym.spaces.Discrete(7), (0,))),
+}
+
+
+def _agent(name, space):
     params = {"metric": {"bandwidth": 1.0}} if name == "kernel" else {}
-    return make_agent(name, _space(), gym.spaces.Discrete(3), seed=0, **params)
+    agent = make_agent(name, space, gym.spaces.Discrete(3), seed=0, **params)
+    # time the top-K path at every size (by default it waits for ~512 candidates a step)
+    agent.metric.top_k_after_candidates = 0
+    return agent
 
 
-def _fill(agent, actions, feats, rewards, upto):
-    """Grow the agent's chain with the metric kept in step (skips learning: faster, same state shape)."""
-    chain, metric = agent.chain, agent.metric
+def _request(agent):
+    request = getattr(agent.selector, "top_k_request", None)
+    return None if request is None else request()
+
+
+def _fill(agent, stream, upto, dense: bool, top_k: bool):
+    """Grow the agent's chain with the metric kept in step on the paths asked for (no learning: faster, same shape)."""
+    actions, feats, rewards = stream
+    chain, metric, request = agent.chain, agent.metric, _request(agent)
     for t in range(len(chain), upto):
         if actions[t] < 0:
             chain.begin_episode(feats[t])
         else:
             chain.append(int(actions[t]), feats[t], float(rewards[t]))
-        metric.sparse_scores(chain)
+        if top_k and request is not None:
+            metric.top_k(chain, *request)
+        if dense:
+            metric.sparse_scores(chain)
 
 
-def bench(name, sizes, measure, ref_budget, stream):
+def _time_steps(agent, stream, n, measure, use_top_k):
+    """µs of process time per agent step over ``measure`` steps from a copy of ``agent``; also positions touched."""
     actions, feats, rewards = stream
-    agent = _agent(name)
-    chain = agent.chain
+    probe = copy.deepcopy(agent)
+    probe.use_top_k = use_top_k
+    probe.learning, probe.greedy, probe._proposed = True, False, 0
+    touched = 0
+    count = getattr(probe.metric, "top_k_touched", lambda: 0)
+    t0 = time.process_time()
+    for t in range(n, n + measure):
+        if actions[t] < 0:
+            probe.begin_episode(_raw(feats[t]))
+        else:
+            probe.step(_raw(feats[t]), float(rewards[t]), False, False, executed_action=int(actions[t]))
+        touched += count()
+    us = (time.process_time() - t0) / measure * 1e6
+    return us, touched / measure, probe
+
+
+def _raw(features):
+    """The env's observation for encoded ``features``: the scalar itself for a one-feature (Discrete) stream."""
+    return int(features[0]) if features.shape[0] == 1 else features
+
+
+def _reference_us(agent, budget):
+    if budget <= 0:
+        return float("nan")
+    t0 = time.process_time()
+    agent.metric.reference_scores(agent.chain)
+    return (time.process_time() - t0) * 1e6
+
+
+def bench(name, stream_name, sizes, measure, ref_budget, dense_max, ref_max):
+    make, space = STREAMS[stream_name]
+    stream = make(max(sizes) + measure)
+    agent = _agent(name, space())
+    has_top_k = _request(agent) is not None and getattr(agent.metric, "top_k", None) is not None
     rows = []
+    dense_alive = True
     for n in sizes:
-        if n + measure > len(actions):
-            break
-        _fill(agent, actions, feats, rewards, n)
-        # metric alone: append + sparse_scores on a throwaway copy of the state
-        probe = agent.frozen_copy()
-        t0 = time.perf_counter()
-        _fill(probe, actions, feats, rewards, n + measure)
-        metric_us = (time.perf_counter() - t0) / measure * 1e6
-        cand = len(probe.metric.sparse_scores(probe.chain)[0])
-        # the full agent step (metric, selector, estimator, update, policy)
-        probe = agent.frozen_copy()
-        probe.learning, probe.greedy = True, False
-        probe._proposed = 0
-        t0 = time.perf_counter()
-        for t in range(n, n + measure):
-            if actions[t] < 0:
-                probe.begin_episode(feats[t])
-            else:
-                probe.step(feats[t], float(rewards[t]), False, False, executed_action=int(actions[t]))
-        agent_us = (time.perf_counter() - t0) / measure * 1e6
-        # brute-force reference on the same chain, within the budget
-        ref_us = float("nan")
-        if ref_budget > 0:
-            t0 = time.perf_counter()
-            calls = 0
-            while time.perf_counter() - t0 < ref_budget or calls == 0:
-                agent.metric.reference_scores(chain)
-                calls += 1
-                if time.perf_counter() - t0 > ref_budget:
-                    break
-            ref_us = (time.perf_counter() - t0) / calls * 1e6
-        nbytes = (chain.nbytes() + agent.metric.nbytes()) if hasattr(agent.metric, "nbytes") else chain.nbytes()
-        rows.append((name, n, cand, metric_us, agent_us, ref_us, ref_us / agent_us if ref_us == ref_us else float("nan"), nbytes / len(chain)))
-        print(f"{name:8s} {n:>9,d} {cand:>7d} {metric_us:>10.1f} {agent_us:>10.1f} {ref_us:>14.0f} {rows[-1][6]:>9.0f}x {rows[-1][7]:>8.1f}", flush=True)
+        dense = dense_alive and n <= dense_max
+        dense_alive = dense
+        _fill(agent, stream, n, dense=dense, top_k=has_top_k)
+        fast_us, touched, fast = _time_steps(agent, stream, n, measure, True)
+        fast_ok = has_top_k and getattr(fast.metric, "_top_k_state", None) is not None
+        dense_us, cand, dense_b = float("nan"), -1, float("nan")
+        if dense:
+            dense_us, _, slow = _time_steps(agent, stream, n, measure, False)
+            cand = len(slow.metric.sparse_scores(slow.chain)[0])
+            dense_b = (slow.chain.nbytes() + slow.metric.nbytes() - _index_bytes(slow.metric)) / len(slow.chain)
+        fast_b = (fast.chain.nbytes() + _index_bytes(fast.metric)) / len(fast.chain) if fast_ok else float("nan")
+        ref_us = _reference_us(agent, ref_budget) if n <= ref_max else float("nan")
+        row = (stream_name, name, n, fast_us if fast_ok else float("nan"), touched, dense_us, cand, ref_us, fast_b, dense_b)
+        rows.append(row)
+        print(_format(row), flush=True)
     return rows
 
 
-def python_bytes_per_instance(name, n, stream):
-    actions, feats, rewards = stream
-    tracemalloc.start()
-    agent = _agent(name)
-    _fill(agent, actions, feats, rewards, n)
-    current, _ = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    return current / n
+def _index_bytes(metric):
+    state = getattr(metric, "_top_k_state", None)
+    return 0 if state is None else state["index"].nbytes()
+
+
+HEADER = (f"{'stream':6s} {'agent':6s} {'chain':>9s} {'top-K µs':>9s} {'touched':>8s} {'dense µs':>9s} {'cand':>7s} "
+          f"{'reference µs':>13s} {'top-K B/inst':>13s} {'dense B/inst':>13s}")
+
+
+def _format(row):
+    stream, name, n, fast_us, touched, dense_us, cand, ref_us, fast_b, dense_b = row
+
+    def num(x, fmt):
+        return f"{x:{fmt}}" if x == x else "—"
+
+    return (f"{stream:6s} {name:6s} {n:>9,d} {num(fast_us, '9.1f'):>9s} {touched:>8.1f} {num(dense_us, '9.1f'):>9s} "
+            f"{cand if cand >= 0 else '—':>7} {num(ref_us, '13,.0f'):>13s} {num(fast_b, '13.1f'):>13s} {num(dense_b, '13.1f'):>13s}")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000])
-    parser.add_argument("--kernel-sizes", type=int, nargs="+", default=[1_000, 10_000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000], help="robot stream")
+    parser.add_argument("--ring-sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--measure", type=int, default=2_000)
-    parser.add_argument("--ref-budget", type=float, default=20.0, help="seconds allowed for one reference call")
-    parser.add_argument("--agents", nargs="+", default=["nsm", "wnnm", "kernel"])
+    parser.add_argument("--ref-budget", type=float, default=1.0, help="0: skip the reference")
+    parser.add_argument("--ref-max", type=int, default=1_000_000, help="largest chain the reference is timed on")
+    parser.add_argument("--dense-max", type=int, default=100_000, help="largest ring chain the dense path is filled to")
+    parser.add_argument("--agents", nargs="+", default=["nsm", "wnnm"])
+    parser.add_argument("--streams", nargs="+", default=["robot", "ring"], choices=sorted(STREAMS))
     args = parser.parse_args(argv)
-    n_total = max(args.sizes + args.kernel_sizes) + args.measure
-    stream = make_stream(n_total, seed=0)
-    print("µs per step; 'cand' = non-zero scores at the newest instance; reference = one brute-force scores() call")
-    print(f"{'agent':8s} {'chain':>9s} {'cand':>7s} {'metric µs':>10s} {'agent µs':>10s} {'reference µs':>14s} {'speed-up':>10s} {'B/inst':>8s}")
-    all_rows = []
-    for name in args.agents:
-        sizes = args.kernel_sizes if name == "kernel" else args.sizes
-        all_rows += bench(name, sizes, args.measure, args.ref_budget if True else 0, stream)
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("µs per agent step (process time); touched = positions the top-K query looked at; cand = non-zero scores")
+    print(HEADER)
+    rows = []
+    for stream_name in args.streams:
+        sizes = args.ring_sizes if stream_name == "ring" else args.sizes
+        dense_max = args.dense_max if stream_name == "ring" else max(sizes)
+        for name in args.agents:
+            rows += bench(name, stream_name, sizes, args.measure, args.ref_budget, dense_max, args.ref_max)
     print()
-    for name in args.agents:
-        if name == "kernel":
-            continue
-        n = min(100_000, max(args.sizes))
-        print(f"{name}: Python-level allocation (tracemalloc) at {n:,d} instances: {python_bytes_per_instance(name, n, stream):.1f} bytes/instance")
-    by = {(r[0], r[1]): r for r in all_rows}
-    for name in ("nsm", "wnnm"):
-        if (name, 10_000) in by and (name, 1_000_000) in by:
-            print(f"{name}: agent step at 10^6 / at 10^4 = {by[(name, 1_000_000)][4] / by[(name, 10_000)][4]:.2f}x (target <= 3x)")
+    by = {(r[0], r[1], r[2]): r for r in rows}
+    for stream_name in args.streams:
+        for name in args.agents:
+            lo, hi = by.get((stream_name, name, 10_000)), by.get((stream_name, name, 1_000_000))
+            if lo and hi and lo[3] == lo[3] and hi[3] == hi[3]:
+                print(f"{stream_name} {name}: top-K agent step at 10^6 / at 10^4 = {hi[3] / lo[3]:.2f}x")
+    print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

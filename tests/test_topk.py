@@ -93,8 +93,9 @@ def _chain(n_features, n_actions, capacity=None):
 
 
 def _fit(make, n_features):
-    """The metric, with wnnm's global features cut to the chain's width."""
+    """The metric, with wnnm's global features cut to the chain's width, its top-K path on from the first step."""
     metric = make()
+    metric.top_k_after_candidates = 0
     if isinstance(metric, WNNMMetric):
         metric.global_features = [g for g in metric.global_features if g < n_features] or [0]
     return metric
@@ -138,6 +139,7 @@ def test_top_k_scores_are_the_dense_paths_float_sums(stream, k, base, pool):
     chain = _chain(n_features, n_actions)
     glob = list(range(n_features))
     fast, dense = WNNMMetric(global_features=glob, base_weight=base), WNNMMetric(global_features=glob, base_weight=base)
+    fast.top_k_after_candidates = 0
     selector = TopKSelector(k=k, pool=pool)
     for item in items:
         _feed(chain, item)
@@ -151,10 +153,12 @@ def test_top_k_called_once_catches_up(stream, k):
     n_features, n_actions, items = stream
     chain = _chain(n_features, n_actions)
     every = NSMMetric()
+    every.top_k_after_candidates = 0
     for item in items:
         _feed(chain, item)
         every.top_k(chain, k, "per_action")
     late = NSMMetric()
+    late.top_k_after_candidates = 0
     assert _as_lists(late.top_k(chain, k, "per_action")) == _as_lists(every.top_k(chain, k, "per_action"))
     # another k or pool, or another chain, starts over rather than mixing state
     assert _as_lists(every.top_k(chain, k + 1, "global")) == _as_lists(
@@ -168,11 +172,19 @@ def test_top_k_declines_where_it_cannot_be_exact():
     for item in items:
         _feed(capped, item)
         _feed(plain, item)
-    assert NSMMetric().top_k(capped, 3, "per_action") is None
-    assert NSMMetric(include_current=False).top_k(plain, 3, "per_action") is None
-    assert WNNMMetric(global_features=[0]).top_k(plain, 3, "global") is None  # local feature 1 counts
-    assert WNNMMetric(global_features=[0], base_weight=0.0, local_weight=0.0).top_k(plain, 3, "global") is None
-    assert WNNMMetric(global_features=[0], local_weight=0.0).top_k(plain, 3, "global") is not None
+
+    def eager(metric):
+        metric.top_k_after_candidates = 0
+        return metric
+
+    assert eager(NSMMetric()).top_k(capped, 3, "per_action") is None
+    assert eager(NSMMetric(include_current=False)).top_k(plain, 3, "per_action") is None
+    assert eager(WNNMMetric(global_features=[0])).top_k(plain, 3, "global") is None  # local feature 1 counts
+    assert eager(WNNMMetric(global_features=[0], base_weight=0.0, local_weight=0.0)).top_k(plain, 3, "global") is None
+    assert eager(WNNMMetric(global_features=[0], local_weight=0.0)).top_k(plain, 3, "global") is not None
+    assert eager(NSMMetric()).top_k(plain, 300, "per_action") is None  # 2 * 301 cache slots per state
+    # by default it waits for an aliased stream: here 30 instances, a few candidates a step
+    assert NSMMetric().top_k(plain, 3, "per_action") is None
 
     class Reversed(TopKSelector):
         def select(self, chain, positions, scores):
@@ -222,17 +234,19 @@ def _run(agent, n_steps, seed):
     return actions, np.array(values), agent.chain.q()
 
 
-@pytest.mark.parametrize("name, overrides", [
-    ("nsm", {}),
-    ("nsm", {"metric": {"match_reward": False}, "selector": {"k": 3}}),
-    ("wnnm", {}),
-    ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}),
-    ("nsm", {"capacity": 500}),  # declines: the same dense path on both sides
+@pytest.mark.parametrize("name, overrides, after", [
+    ("nsm", {}, 0),
+    ("nsm", {}, 40),  # the dense path first, the top-K path once about 40 candidates a step are met
+    ("nsm", {"metric": {"match_reward": False}, "selector": {"k": 3}}, 0),
+    ("wnnm", {}, 0),
+    ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}, 0),
+    ("nsm", {"capacity": 500}, 0),  # declines: the same dense path on both sides
 ])
-def test_agent_is_bit_identical_with_and_without_the_shortcut(name, overrides):
+def test_agent_is_bit_identical_with_and_without_the_shortcut(name, overrides, after):
     space, actions = Ring().observation_space, gym.spaces.Discrete(3)
     fast = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
     slow = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
+    fast.metric.top_k_after_candidates = after
     slow.use_top_k = False
     got, want = _run(fast, 3000, seed=11), _run(slow, 3000, seed=11)
     assert got[0] == want[0]

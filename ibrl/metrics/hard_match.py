@@ -142,31 +142,49 @@ class HardMatchMetric(HistoryMetric):
     def _start_keys(self, chain) -> None:
         """Prepare :meth:`key` for ``chain`` without touching the dense path's state (default: nothing)."""
 
+    #: The top-K path takes over once the dense path's mean number of candidates per step (a
+    #: running mean over about 256 steps) exceeds this; 0: from the first call.  Below it the
+    #: dense path is the faster one (pure Python structure vs a few numpy gathers).
+    top_k_after_candidates: float = 512.0
+
     def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
         """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
 
         Same ids, scores, order and tie rule (ties towards the most recent),
         computed from a :class:`~ibrl.metrics.suffix_index.SuffixIndex` over
-        the chain's key symbols without scoring every candidate.  Declines
-        (returns None, the caller then takes the dense path) when the score
-        is not a function of the match length (:meth:`uniform_weight` is
-        None, e.g. wnnm with local features), with ``include_current=False``,
-        and on a chain with a ``capacity``: a held instance's score may
-        depend on evicted instances (see :mod:`ibrl.metrics.base`), so an
-        index over the held window could not be exact, and one over the
-        whole history would defeat the capacity.  The decision depends only
-        on the parameters and the chain's settings, so a run takes one path
-        throughout.  Incremental when called after every append (the index
-        catches up lazily), independent of the dense path's state.
+        the chain's key symbols without scoring every candidate.
+
+        Declines (returns None, the caller then takes the dense path) when
+        the score is not a function of the match length
+        (:meth:`uniform_weight` is None, e.g. wnnm with local features that
+        count), with ``include_current=False``, with more than 512 cache
+        slots per index state (``n_pools * (k + 1)``), and on a chain with a
+        ``capacity``: a held instance's score may depend on evicted
+        instances (see :mod:`ibrl.metrics.base`), so an index over the held
+        window could not be exact, and one over the whole history would
+        defeat the capacity.  It also declines while the stream is not
+        aliased enough to pay for the index: until the dense path's mean
+        candidate count exceeds :attr:`top_k_after_candidates` (it runs the
+        dense path itself to count them).  Then it builds the index from the
+        whole chain, drops the dense path's state (a later ``scores()``
+        rebuilds it) and answers from then on, for this chain.  Both paths
+        are exact, so the switch changes no result.  Incremental when called
+        after every append (the index catches up lazily).
         """
         w = self.uniform_weight(chain)
-        if w is None or not (w > 0) or not self.include_current or chain.capacity is not None or len(chain) == 0:
+        per_action = pool == "per_action"
+        if (w is None or not (w > 0) or not self.include_current or chain.capacity is not None or len(chain) == 0
+                or (chain.n_actions if per_action else 1) * (k + 1) > 512):
             return None
         state = getattr(self, "_top_k_state", None)
         if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
+            if self.top_k_after_candidates > 0 and not self._aliased_enough(chain):
+                return None
             state = self._top_k_state = self._start_top_k(chain, k, pool, w)
+            for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
+                # the dense path's state, rebuilt (from chain.start) if ever asked for again
+                self.__dict__.pop(name, None)
         index, symbols, key = state["index"], state["symbols"], self.key
-        per_action = pool == "per_action"
         for u in range(state["t"] + 1, chain.end):
             action = int(chain.actions_buf[u])
             if action == -1:
@@ -179,6 +197,17 @@ class HardMatchMetric(HistoryMetric):
             state["t"] = u
         held = index.query(chain.newest - state["episode_start"] + 1, state["level_scores"], w)
         return _neighbourhood(held, k, per_action, chain.n_actions)
+
+    def _aliased_enough(self, chain) -> bool:
+        """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
+        n = self.sparse_scores(chain)[0].shape[0]
+        mean = self.__dict__.get("_candidates_mean")
+        if mean is None or mean[0] != chain.uid:
+            mean = (chain.uid, float(n))
+        else:
+            mean = (chain.uid, mean[1] + (n - mean[1]) / 256.0)
+        self._candidates_mean = mean
+        return mean[1] > self.top_k_after_candidates
 
     def _start_top_k(self, chain, k: int, pool: str, w: float) -> dict:
         self._start_keys(chain)

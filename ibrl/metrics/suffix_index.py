@@ -37,6 +37,10 @@ from __future__ import annotations
 from array import array
 
 
+#: Transitions a state keeps in its list before they move to a dict.
+WIDE = 8
+
+
 class SuffixIndex:
     """Suffix automaton over symbols with per-state recency caches.
 
@@ -73,6 +77,10 @@ class SuffixIndex:
         self.edge_symbol = array("h")  # widened to "i" when a symbol >= 2**15 arrives
         self.edge_target = array("i")
         self.edge_next = array("i")
+        # the root has a transition per symbol: a column indexed by symbol; states whose list grows
+        # past WIDE transitions get a dict (few do), so no lookup scans a long list
+        self.root_target = array("i")
+        self.wide: dict = {}
         self.caches = array("i")
         self.pools = bytearray() if n_pools < 255 else array("i")  # per position: 1 + its pool (0: none)
         self.last = 0  # state of the newest prefix
@@ -94,6 +102,11 @@ class SuffixIndex:
 
     def _target(self, state: int, symbol: int) -> int:
         """The state reached from ``state`` on ``symbol``, -1 if none."""
+        if state == 0:
+            return self.root_target[symbol] if symbol < len(self.root_target) else -1
+        wide = self.wide.get(state)
+        if wide is not None:
+            return wide.get(symbol, -1)
         target = self.first_target[state]
         if target == -1 or self.first_symbol[state] == symbol:
             return target
@@ -105,6 +118,13 @@ class SuffixIndex:
 
     def _retarget(self, state: int, symbol: int, target: int) -> None:
         """Point the existing transition of ``state`` on ``symbol`` at ``target``."""
+        if state == 0:
+            self.root_target[symbol] = target
+            return
+        wide = self.wide.get(state)
+        if wide is not None:
+            wide[symbol] = target
+            return
         if self.first_symbol[state] == symbol:
             self.first_target[state] = target
             return
@@ -114,6 +134,15 @@ class SuffixIndex:
         self.edge_target[e] = target
 
     def _add_edge(self, state: int, symbol: int, target: int) -> None:
+        if state == 0:
+            if symbol >= len(self.root_target):
+                self.root_target.extend([-1] * (symbol + 1 - len(self.root_target)))
+            self.root_target[symbol] = target
+            return
+        wide = self.wide.get(state)
+        if wide is not None:
+            wide[symbol] = target
+            return
         if self.first_target[state] == -1:
             self.first_symbol[state] = symbol
             self.first_target[state] = target
@@ -122,6 +151,28 @@ class SuffixIndex:
         self.edge_target.append(target)
         self.edge_next.append(self.edge_head[state])
         self.edge_head[state] = len(self.edge_symbol) - 1
+        self._maybe_widen(state)
+
+    def _transitions(self, state: int) -> list:
+        """``(symbol, target)`` of every transition of ``state`` (not the root)."""
+        wide = self.wide.get(state)
+        if wide is not None:
+            return list(wide.items())
+        if self.first_target[state] == -1:
+            return []
+        out = [(self.first_symbol[state], self.first_target[state])]
+        e = self.edge_head[state]
+        while e != -1:
+            out.append((self.edge_symbol[e], self.edge_target[e]))
+            e = self.edge_next[e]
+        return out
+
+    def _maybe_widen(self, state: int) -> None:
+        e, n = self.edge_head[state], 0
+        while e != -1 and n <= WIDE:
+            e, n = self.edge_next[e], n + 1
+        if n > WIDE:  # the list's entries stay allocated, unused: rare, and it keeps ids stable
+            self.wide[state] = dict(self._transitions(state))
 
     # The root keeps no child list: no enumeration starts there (its level scores 0), and it is
     # the one state with a child per symbol, which would make a detach scan long.
@@ -165,12 +216,8 @@ class SuffixIndex:
                 self._attach(cur, q)
             else:
                 clone = self._new_state(length[p] + 1, True)
-                self.first_symbol[clone] = self.first_symbol[q]
-                self.first_target[clone] = self.first_target[q]
-                f = self.edge_head[q]
-                while f != -1:
-                    self._add_edge(clone, self.edge_symbol[f], self.edge_target[f])
-                    f = self.edge_next[f]
+                for sym, target in self._transitions(q):
+                    self._add_edge(clone, sym, target)
                 # the clone's subtree is q's plus cur's (cur holds nothing registered yet)
                 b = self.block[q]
                 if b >= 0:
@@ -333,5 +380,7 @@ class SuffixIndex:
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""
         arrays = (self.length, self.link, self.first_symbol, self.first_target, self.edge_head, self.first_child,
-                  self.next_sibling, self.block, self.edge_symbol, self.edge_target, self.edge_next, self.caches)
-        return sum(a.itemsize * len(a) for a in arrays) + len(self.is_clone) + len(self.pools)
+                  self.next_sibling, self.block, self.edge_symbol, self.edge_target, self.edge_next, self.caches,
+                  self.root_target)
+        wide = sum(100 * len(d) for d in self.wide.values())  # a dict entry with its two ints, roughly
+        return sum(a.itemsize * len(a) for a in arrays) + len(self.is_clone) + len(self.pools) + wide
