@@ -155,6 +155,15 @@ def bench(name, stream_name, sizes, measure, ref_budget, dense_max, ref_max):
     return rows
 
 
+def _calibration_ms():
+    """Process time of a fixed pure-Python loop, so tables from differently loaded machines can be scaled."""
+    t0 = time.process_time()
+    total = 0
+    for i in range(1_000_000):
+        total += i
+    return (time.process_time() - t0) * 1e3
+
+
 def _index_bytes(metric):
     state = getattr(metric, "_top_k_state", None)
     return 0 if state is None else state["index"].nbytes()
@@ -186,6 +195,8 @@ def main(argv=None):
     parser.add_argument("--streams", nargs="+", default=["robot", "ring"], choices=sorted(STREAMS))
     args = parser.parse_args(argv)
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"calibration: 10^6 pure-Python additions take {_calibration_ms():.0f} ms of process time "
+          "(compare with the same line on an idle machine to scale the table)")
     print("µs per agent step (process time); touched = positions the top-K query looked at; cand = non-zero scores")
     print(HEADER)
     rows = []

@@ -269,8 +269,8 @@ class SuffixIndex:
         """Append the next instance (time id :attr:`size`) with ``symbol`` (an int >= 0).
 
         ``previous_pool`` is the pool the previous position votes in, now
-        that its successor is known (``0 .. n_pools - 1``, or -1: none; at
-        most 254).  The previous position is registered first, then the
+        that its successor is known (``0 .. n_pools - 1``, or -1: none).
+        The previous position is registered first, then the
         automaton is extended: a query right after sees every position
         before the newest.
         """
