@@ -338,24 +338,26 @@ class SuffixIndex:
                     base = b + p * width
                     n = caches[base]  # pool p's positions in the subtree (all of them were counted)
                     ids = held_ids[p]
-                    if n == len(ids):
+                    have = len(ids)
+                    if n == have:
                         continue  # nothing new at this level: the held ones are all there is
                     # the ring at base+1 .. base+cache, newest first: slots h-1 .. 0, then cache-1 .. h
                     if n >= cache:
                         h = n % cache
                         recent = caches[base + h : base : -1] + caches[base + cache : base + h : -1]
+                        touched += cache
                     else:
                         recent = caches[base + n : base : -1]
-                    touched += len(recent)
-                    need = cache - len(ids)
-                    if ids:
-                        new = [i for i in recent if i not in taken][:need]
+                        touched += n
+                    if have:
+                        new = [i for i in recent if i not in taken]
+                        del new[cache - have :]
                     else:
-                        new = recent[:need].tolist()
-                    ids.extend(new)
+                        new = recent.tolist()  # at most cache of them
+                    ids += new
                     taken.update(new)
-                    held_scores[p].extend([score] * len(new))
-                    if len(ids) == cache:
+                    held_scores[p] += [score] * len(new)
+                    if have + len(new) == cache:
                         open_pools.remove(p)
             elif v != last or self.first_child[v] != -1:  # the newest's own state holds only the newest
                 found = self._positions(v, prev, newest)
