@@ -44,6 +44,9 @@ WIDE = 8
 class SuffixIndex:
     """Suffix automaton over symbols with per-state recency caches.
 
+    Call :meth:`add` for each instance in time order (time ids 0, 1, ...),
+    then :meth:`query` for the newest one.
+
     Parameters
     ----------
     n_pools:
@@ -52,9 +55,6 @@ class SuffixIndex:
     cache:
         Positions kept per pool by a big state (>= 1): the number of
         neighbours a query needs per pool.
-
-    Use: :meth:`add` for each instance in time order (time ids 0, 1, ...),
-    then :meth:`query` for the newest one.
     """
 
     def __init__(self, n_pools: int, cache: int):
