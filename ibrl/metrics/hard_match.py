@@ -23,7 +23,9 @@ from typing import Sequence
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.protocols import Neighbourhood
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
+from ibrl.metrics.suffix_index import SuffixIndex
 
 
 class HardMatchMetric(HistoryMetric):
@@ -128,6 +130,97 @@ class HardMatchMetric(HistoryMetric):
             i, t = i - 1, t - 1
         return total
 
+    # ------------------------------------------------------------ top-K path
+    def uniform_weight(self, chain) -> float | None:
+        """``w`` if every matching pair in ``chain`` has the same weight (the score is then a function of the match length), else None.
+
+        The top-K path (:meth:`top_k`) needs it; None makes :meth:`top_k`
+        decline.  Default None.
+        """
+        return None
+
+    def _start_keys(self, chain) -> None:
+        """Prepare :meth:`key` for ``chain`` without touching the dense path's state (default: nothing)."""
+
+    #: The top-K path takes over once the dense path's mean number of candidates per step (a
+    #: running mean over about 256 steps) exceeds this; 0: from the first call.  Below it the
+    #: dense path is the faster one (pure Python structure vs a few numpy gathers).
+    top_k_after_candidates: float = 512.0
+
+    def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
+        """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
+
+        Same ids, scores, order and tie rule (ties towards the most recent),
+        computed from a :class:`~ibrl.metrics.suffix_index.SuffixIndex` over
+        the chain's key symbols without scoring every candidate.
+
+        Declines (returns None, the caller then takes the dense path) when
+        the score is not a function of the match length
+        (:meth:`uniform_weight` is None, e.g. wnnm with local features that
+        count), with ``include_current=False``, with more than 512 cache
+        slots per index state (``n_pools * (k + 1)``), and on a chain with a
+        ``capacity``: a held instance's score may depend on evicted
+        instances (see :mod:`ibrl.metrics.base`), so an index over the held
+        window could not be exact, and one over the whole history would
+        defeat the capacity.  It also declines while the stream is not
+        aliased enough to pay for the index: until the dense path's mean
+        candidate count exceeds :attr:`top_k_after_candidates` (it runs the
+        dense path itself to count them).  Then it builds the index from the
+        whole chain, drops the dense path's state (a later ``scores()``
+        rebuilds it) and answers from then on, for this chain.  Both paths
+        are exact, so the switch changes no result.  Incremental when called
+        after every append (the index catches up lazily).
+        """
+        w = self.uniform_weight(chain)
+        per_action = pool == "per_action"
+        if (w is None or not (w > 0) or not self.include_current or chain.capacity is not None or len(chain) == 0
+                or (chain.n_actions if per_action else 1) * (k + 1) > 512):
+            return None
+        state = getattr(self, "_top_k_state", None)
+        if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
+            if self.top_k_after_candidates > 0 and not self._aliased_enough(chain):
+                return None
+            state = self._top_k_state = self._start_top_k(chain, k, pool, w)
+            for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
+                # the dense path's state, rebuilt (from chain.start) if ever asked for again
+                self.__dict__.pop(name, None)
+        index, symbols, key = state["index"], state["symbols"], self.key
+        for u in range(state["t"] + 1, chain.end):
+            action = int(chain.actions_buf[u])
+            if action == -1:
+                state["episode_start"] = u
+            k_u = key(chain, u)
+            symbol = symbols.get(k_u)
+            if symbol is None:
+                symbol = symbols[k_u] = len(symbols)
+            index.add(symbol, action if per_action else 0)
+            state["t"] = u
+        held = index.query(chain.newest - state["episode_start"] + 1, state["level_scores"], w)
+        return _neighbourhood(held, k, per_action, chain.n_actions)
+
+    def _aliased_enough(self, chain) -> bool:
+        """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
+        n = self.sparse_scores(chain)[0].shape[0]
+        mean = self.__dict__.get("_candidates_mean")
+        if mean is None or mean[0] != chain.uid:
+            mean = (chain.uid, float(n))
+        else:
+            mean = (chain.uid, mean[1] + (n - mean[1]) / 256.0)
+        self._candidates_mean = mean
+        return mean[1] > self.top_k_after_candidates
+
+    def _start_top_k(self, chain, k: int, pool: str, w: float) -> dict:
+        self._start_keys(chain)
+        per_action = pool == "per_action"
+        index = SuffixIndex(chain.n_actions if per_action else 1, k if per_action else k + 1)
+        return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
+                "episode_start": chain.start, "level_scores": [0.0]}
+
+    def top_k_touched(self) -> int:
+        """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
+        state = getattr(self, "_top_k_state", None)
+        return 0 if state is None else state["index"].touched
+
     def index_size(self) -> int:
         """Number of time ids held by the hash index (for memory accounting)."""
         return sum(entry[1] for entry in getattr(self, "_index", {}).values())
@@ -135,7 +228,37 @@ class HardMatchMetric(HistoryMetric):
     def nbytes(self) -> int:
         """Bytes of numpy state held by this metric (index buffers and scratch)."""
         index = sum(entry[0].nbytes for entry in getattr(self, "_index", {}).values())
-        return index + getattr(self, "_dense", _EMPTY_VALS).nbytes
+        state = getattr(self, "_top_k_state", None)
+        suffix = 0 if state is None else state["index"].nbytes()
+        return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
+
+
+def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Neighbourhood:
+    """:class:`Neighbourhood` from :meth:`SuffixIndex.query` output, in the order ``TopKSelector.select`` gives."""
+    held_ids, held_scores = held
+    if per_action:
+        # one array per column, the actions' slices of it, each ascending (score, recency)
+        flat_ids, flat_scores, bounds = [], [], [0]
+        for ids, scores in zip(held_ids, held_scores):
+            flat_ids += ids[::-1]
+            flat_scores += scores[::-1]
+            bounds.append(len(flat_ids))
+        all_ids = np.array(flat_ids, dtype=np.int64)
+        all_scores = np.array(flat_scores, dtype=np.float64)
+        ids_out, scores_out = [], []
+        for lo, hi in zip(bounds, bounds[1:]):
+            ids_out.append(all_ids[lo:hi])
+            scores_out.append(all_scores[lo:hi])
+        return Neighbourhood(tuple(ids_out), tuple(scores_out), False)
+    ids, scores = held_ids[0], held_scores[0]
+    if len(ids) > k:  # more than k candidates: the selector's top k, ascending (score, recency)
+        ids, scores = ids[k - 1 :: -1], scores[k - 1 :: -1]
+    else:  # k or fewer: the selector keeps them all, in time order
+        order = sorted(range(len(ids)), key=ids.__getitem__)
+        ids, scores = [ids[j] for j in order], [scores[j] for j in order]
+    ids = np.array(ids, dtype=np.int64)
+    scores = np.array(scores, dtype=np.float64)
+    return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
 
 
 class NSMMetric(HardMatchMetric):
@@ -165,6 +288,9 @@ class NSMMetric(HardMatchMetric):
         return (int(chain.actions_buf[slot]), chain.features_buf[slot].tobytes())
 
     def weights(self, chain, cand_slots, slot):
+        return 1.0
+
+    def uniform_weight(self, chain) -> float:
         return 1.0
 
     def pair_weight(self, chain, si, st):
@@ -281,6 +407,16 @@ class WNNMMetric(HardMatchMetric):
             row = chain.features_buf[s_t].tolist()  # one call; Python indexing beats fancy indexing here
             self._packed[s_t] = sum(1 << (o + row[f]) for o, f in zip(self._offsets, self._local_list))
         return super().advance(chain, t, prev_ids, prev_scores)
+
+    def uniform_weight(self, chain) -> float | None:
+        """``base_weight`` when no local feature can add to it (the chain has none, or ``local_weight == 0``), else None."""
+        if chain.n_features == len(self._resolve(chain)) or self.local_weight == 0:
+            return float(self.base_weight)  # what the dense path adds: base + local * 0
+        return None
+
+    def _start_keys(self, chain) -> None:
+        self._global = self._resolve(chain)
+        self._global_list = self._global.tolist()
 
     def key(self, chain, slot: int):
         row = chain.features_buf[slot].tolist()
