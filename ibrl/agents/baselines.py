@@ -24,12 +24,15 @@ class WindowQ(BaseAgent):
     """Tabular Q-learning on the key "last ``k`` (action, observation) pairs".
 
     ``k = 0`` keys on the current observation alone (that is ``TabularQ``).
+    ``obs_bins`` / ``obs_bins_warmup`` cut ``Box`` features into levels
+    (:class:`ibrl.core.encoders.BinningEncoder`): raw floats never repeat.
     ``k >= 1`` adds the action that led into each of the last ``k``
     instances and the ``k - 1`` observations before the current one.
     """
 
     def __init__(self, observation_space: Any, action_space: Any, k: int = 1, alpha: float = 0.2, gamma: float = 0.9,
-                 epsilon: float = 0.1, initial_q: float = 0.0, seed: int | None = None):
+                 epsilon: float = 0.1, initial_q: float = 0.0, seed: int | None = None, obs_bins: int | None = None,
+                 obs_bins_warmup: int | None = None):
         self.observation_space = observation_space
         self.action_space = action_space
         self.k = k
@@ -42,7 +45,9 @@ class WindowQ(BaseAgent):
             raise ConfigError(f"window_q: k must be an integer >= 0, got {k!r}")
         _check_rate("alpha", alpha)
         _check_gamma(gamma)
-        self._setup(observation_space, action_space, seed)
+        self.obs_bins = obs_bins
+        self.obs_bins_warmup = obs_bins_warmup
+        self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup)
         self.policy = EpsilonGreedy(epsilon)
         self.policy.validate()
         self.policy.seed(seed)
@@ -101,8 +106,10 @@ class TabularQ(WindowQ):
     """Memoryless tabular Q-learning keyed on the raw (encoded) observation."""
 
     def __init__(self, observation_space: Any, action_space: Any, alpha: float = 0.2, gamma: float = 0.9,
-                 epsilon: float = 0.1, initial_q: float = 0.0, seed: int | None = None):
-        super().__init__(observation_space, action_space, 0, alpha, gamma, epsilon, initial_q, seed)
+                 epsilon: float = 0.1, initial_q: float = 0.0, seed: int | None = None, obs_bins: int | None = None,
+                 obs_bins_warmup: int | None = None):
+        super().__init__(observation_space, action_space, 0, alpha, gamma, epsilon, initial_q, seed, obs_bins,
+                         obs_bins_warmup)
 
 
 class RandomAgent(BaseAgent):

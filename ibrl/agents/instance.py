@@ -40,6 +40,11 @@ class InstanceAgent(BaseAgent):
         ``Q`` of an instance before its estimate is written.
     seed:
         Seeds the policy; same seed, same stream → same actions and values.
+    obs_bins, obs_bins_warmup:
+        Cut ``Box`` features into ``obs_bins`` levels (uniform over the
+        bounds, or quantiles of the first ``obs_bins_warmup`` observations),
+        so hard-match metrics can match them; see
+        :class:`ibrl.core.encoders.BinningEncoder`.  ``None``: raw features.
     """
 
     def __init__(
@@ -54,6 +59,8 @@ class InstanceAgent(BaseAgent):
         capacity: int | None = None,
         initial_q: float = 0.0,
         seed: int | None = None,
+        obs_bins: int | None = None,
+        obs_bins_warmup: int | None = None,
     ):
         self.observation_space = observation_space
         self.action_space = action_space
@@ -65,7 +72,9 @@ class InstanceAgent(BaseAgent):
         self.capacity = capacity
         self.initial_q = initial_q
         self.seed = seed
-        self._setup(observation_space, action_space, seed)
+        self.obs_bins = obs_bins
+        self.obs_bins_warmup = obs_bins_warmup
+        self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup)
         for name in ("metric", "selector", "estimator", "update", "policy"):
             part = getattr(self, name)
             if part is None:

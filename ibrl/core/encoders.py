@@ -17,7 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ibrl.core.errors import ObservationError
+from ibrl.core.errors import ConfigError, ObservationError
 
 GLOBAL_FEATURES_ATTR = "ibrl_global_features"
 
@@ -200,14 +200,17 @@ class Encoder:
                 if all(map(operator.le, lows, codes)) and all(map(operator.lt, codes, ends)):
                     flat = np.array(codes, dtype=self.dtype)
                     return flat if offset is None else flat - offset
+        return self._flatten(obs).astype(self.dtype, copy=False)
+
+    def _flatten(self, obs: Any) -> np.ndarray:
+        """The validated parts of ``obs`` concatenated (codes for discrete parts, floats for ``Box`` parts)."""
         if len(self._parts) == 1:
             leaves = [obs]
         else:
             leaves = []
             self._leaves(obs, self.space, leaves)
         pieces = [self._encode_part(where, part, leaf) for (where, part), leaf in zip(self._parts, leaves)]
-        flat = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
-        return flat.astype(self.dtype, copy=False)
+        return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
 
     @staticmethod
     def _encode_part(where: str, part: _Part, leaf: Any) -> np.ndarray:
@@ -247,12 +250,134 @@ class Encoder:
         return codes
 
 
-def make_encoder(space: Any, global_features: Sequence[int] | None = None) -> Encoder:
-    """Build the :class:`Encoder` for ``space`` (see its docstring).
+class BinningEncoder(Encoder):
+    """An :class:`Encoder` whose ``Box`` features are cut into ``bins`` levels, so hard-match metrics can match them.
+
+    Every ``Box`` feature ``x`` becomes the integer code ``#{edges <= x}``
+    in ``0 .. bins - 1``; discrete parts are kept as they are, and so is the
+    flattening order, so the global feature indices an env marks keep
+    pointing at the same features.  The result is ``discrete`` (integer
+    ``dtype``, ``feature_levels`` set), so NSM and WNNM see levels they can
+    match.
+
+    Parameters
+    ----------
+    space, global_features:
+        As for :class:`Encoder`.
+    bins:
+        Levels per ``Box`` feature: an int >= 2, or one int per ``Box``
+        feature (in flattening order).
+    warmup:
+        How the edges are chosen.  ``0``: uniform over the space's bounds
+        (every ``Box`` bound must be finite).  ``N > 0``: the ``k / bins``
+        quantiles of the first ``N`` observations encoded, for every ``Box``
+        feature.  ``None`` (default): uniform where both bounds are finite,
+        quantiles of the first 1000 observations where one is infinite.
+        While a quantile feature warms up its code is ``bins // 2`` (all
+        warm-up observations alias); the edges are then fixed for good.
+
+    Raises
+    ------
+    ConfigError
+        If ``bins`` or ``warmup`` is invalid, or ``warmup=0`` with an
+        infinite bound (the message says to give a warm-up instead).
+    ObservationError
+        As :class:`Encoder` for the space.
+    """
+
+    DEFAULT_WARMUP = 1000
+
+    def __init__(self, space: Any, bins: int | Sequence[int], warmup: int | None = None,
+                 global_features: Sequence[int] | None = None):
+        super().__init__(space, global_features)
+        box_cols, lows, highs, offset = [], [], [], 0
+        for _, part in self._parts:
+            if part.kind == "box":
+                box_cols.extend(range(offset, offset + part.size))
+                lows.append(part.low)
+                highs.append(part.high)
+            offset += part.size
+        n_box = len(box_cols)
+        per = [bins] * n_box if isinstance(bins, (int, np.integer)) and not isinstance(bins, bool) else list(bins)
+        if len(per) != n_box or any(isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 2 for b in per):
+            raise ConfigError(f"obs_bins must be an int >= 2 or one int >= 2 per Box feature ({n_box}), got {bins!r}")
+        if warmup is not None and (isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 0):
+            raise ConfigError(f"obs_bins_warmup must be None or an int >= 0, got {warmup!r}")
+        self.bins = tuple(int(b) for b in per)
+        self.warmup = warmup
+        low = np.concatenate(lows) if lows else np.empty(0)
+        high = np.concatenate(highs) if highs else np.empty(0)
+        finite = np.isfinite(low) & np.isfinite(high)
+        if warmup == 0 and not finite.all():
+            bad = [box_cols[j] for j in np.flatnonzero(~finite)]
+            raise ConfigError(
+                f"obs_bins: features {bad} of {space} have an infinite bound, so uniform bins are undefined; "
+                "give obs_bins_warmup=N (quantiles of the first N observations) or leave it unset (None)"
+            )
+        self._box_cols = np.asarray(box_cols, dtype=np.int64)
+        #: per Box feature: interior edges (bins - 1 of them), or None while it warms up
+        self._edges: list[np.ndarray | None] = []
+        self._pending = []
+        for j in range(n_box):
+            if (warmup is None and finite[j]) or warmup == 0:
+                self._edges.append(low[j] + (high[j] - low[j]) * np.arange(1, self.bins[j]) / self.bins[j])
+            else:
+                self._edges.append(None)
+                self._pending.append(j)
+        self._warmup_n = self.DEFAULT_WARMUP if warmup is None else int(warmup)
+        self._sample: list[np.ndarray] = []
+        self.discrete = True
+        levels = []
+        box_level = dict(zip(box_cols, self.bins))
+        flat_levels = [int(h) for _, p in self._parts if p.kind != "box" for h in p.high.tolist()]
+        it = iter(flat_levels)
+        for f in range(self.n_features):
+            levels.append(box_level[f] if f in box_level else next(it))
+        self.feature_levels = tuple(levels)
+        biggest = max(levels) if levels else 1
+        self.dtype = np.dtype(np.int8 if biggest <= 127 else np.int16 if biggest <= 32767 else np.int32)
+        self._fast = None
+
+    @property
+    def warming_up(self) -> bool:
+        """Whether some feature's edges still wait for warm-up observations."""
+        return bool(self._pending)
+
+    def encode(self, obs: Any) -> np.ndarray:
+        """The observation's codes: ``Box`` features binned, discrete ones as :meth:`Encoder.encode`; raises as it does."""
+        flat = self._flatten(obs).astype(np.float64)  # validated, as Encoder.encode
+        values = flat[self._box_cols]
+        if self._pending:
+            self._sample.append(values.copy())
+            if len(self._sample) >= self._warmup_n:
+                sample = np.stack(self._sample)
+                for j in self._pending:
+                    qs = np.arange(1, self.bins[j]) / self.bins[j]
+                    self._edges[j] = np.quantile(sample[:, j], qs)
+                self._pending, self._sample = [], []
+        out = flat
+        for j, edges in enumerate(self._edges):
+            out[self._box_cols[j]] = self.bins[j] // 2 if edges is None else np.searchsorted(edges, values[j], side="right")
+        return out.astype(self.dtype)
+
+
+def make_encoder(space: Any, global_features: Sequence[int] | None = None, obs_bins: int | Sequence[int] | None = None,
+                 obs_bins_warmup: int | None = None) -> Encoder:
+    """Build the :class:`Encoder` for ``space``, or a :class:`BinningEncoder` when ``obs_bins`` is given.
+
+    ``obs_bins`` / ``obs_bins_warmup`` are :class:`BinningEncoder`'s ``bins``
+    and ``warmup``; ignored (``None``) for a space without a ``Box`` part.
 
     Raises
     ------
     ObservationError
         If ``space`` is not supported or ``global_features`` does not fit it.
+    ConfigError
+        If the binning options are invalid.
     """
+    if obs_bins is not None:
+        encoder = Encoder(space, global_features)
+        if not encoder.discrete:
+            return BinningEncoder(space, obs_bins, obs_bins_warmup, global_features)
+        return encoder
     return Encoder(space, global_features)

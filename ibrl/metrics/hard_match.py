@@ -24,6 +24,7 @@ import numpy as np
 
 from ibrl.core.errors import ConfigError
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
+from ibrl.metrics.float_features import warn_if_float_features
 
 
 class HardMatchMetric(HistoryMetric):
@@ -54,6 +55,7 @@ class HardMatchMetric(HistoryMetric):
         """``w(i, t)`` for one pair of slots, written plainly (the reference's own definition)."""
 
     def start_chain(self, chain) -> None:
+        warn_if_float_features(self, chain)
         self._index: dict = {}
         self._dense = np.zeros(chain.physical_size, dtype=np.float64)
         self._since_sweep = 0
