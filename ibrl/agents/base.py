@@ -39,10 +39,11 @@ class BaseAgent(Params):
     greedy: bool = False
     learning: bool = True
 
-    def _setup(self, observation_space, action_space, seed, obs_bins=None, obs_bins_warmup=None):
-        # obs_bins: cut Box features into levels (see ibrl.core.encoders.BinningEncoder)
+    def _setup(self, observation_space, action_space, seed, obs_bins=None, obs_bins_warmup=None, obs_scale=None):
+        # obs_bins: cut Box features into levels; obs_scale: common units (ibrl.core.encoders)
         self.n_actions = n_actions_of(action_space)
-        self.encoder = make_encoder(observation_space, obs_bins=obs_bins, obs_bins_warmup=obs_bins_warmup)
+        self.encoder = make_encoder(observation_space, obs_bins=obs_bins, obs_bins_warmup=obs_bins_warmup,
+                                    obs_scale=obs_scale)
         self._proposed: int | None = None
         self._seed = seed
         self.greedy = False

@@ -45,6 +45,9 @@ class InstanceAgent(BaseAgent):
         bounds, or quantiles of the first ``obs_bins_warmup`` observations),
         so hard-match metrics can match them; see
         :class:`ibrl.core.encoders.BinningEncoder`.  ``None``: raw features.
+    obs_scale:
+        ``"robust"`` or ``"bounds"``: put ``Box`` features in common units
+        for a kernel metric (:class:`ibrl.core.encoders.ScalingEncoder`).
     """
 
     def __init__(
@@ -61,6 +64,7 @@ class InstanceAgent(BaseAgent):
         seed: int | None = None,
         obs_bins: int | None = None,
         obs_bins_warmup: int | None = None,
+        obs_scale: str | None = None,
     ):
         self.observation_space = observation_space
         self.action_space = action_space
@@ -74,7 +78,8 @@ class InstanceAgent(BaseAgent):
         self.seed = seed
         self.obs_bins = obs_bins
         self.obs_bins_warmup = obs_bins_warmup
-        self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup)
+        self.obs_scale = obs_scale
+        self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup, obs_scale)
         for name in ("metric", "selector", "estimator", "update", "policy"):
             part = getattr(self, name)
             if part is None:

@@ -44,6 +44,10 @@ class Preset:
     selector: dict = field(default_factory=dict)
     estimator: str = "WeightedMean"
     policy: str = "epsilon_greedy"
+    #: the estimator's parameters (e.g. an optimistic ``fallback``)
+    estimator_params: dict = field(default_factory=dict)
+    #: the InstanceAgent's own parameters (e.g. ``obs_scale``)
+    agent: dict = field(default_factory=dict)
 
 
 PRESETS: dict[str, Preset] = {
@@ -51,8 +55,14 @@ PRESETS: dict[str, Preset] = {
                   metric="nsm", update="nsm", selector={"k": 8, "pool": "per_action"}, estimator="UniformMean"),
     "wnnm": Preset("Ribeiro & Hemerly (1999): weighted match, global pool of K = 8, weighted mean, eq. 2 update.",
                    metric="wnnm", update="wnnm", selector={"k": 8, "pool": "global"}),
-    "kernel": Preset("A kernel agent: RBF history kernel, global pool of K = 8, weighted mean, eq. 2 update.",
-                     metric="rbf", update="wnnm", selector={"k": 8, "pool": "global"}),
+    # Box features in robust standard deviations (obs_scale; ignored on discrete spaces), so the
+    # rbf bandwidth means the same on every env; an instance with no neighbour within reach is
+    # valued optimistically (fallback 10 = 1 / (1 - gamma) for rewards <= 1 at gamma 0.9), so new
+    # regions get tried.
+    "kernel": Preset("A kernel agent: compact RBF history kernel on robustly scaled features, global pool of K = 8, "
+                     "weighted mean with an optimistic fallback, eq. 2 update.",
+                     metric="rbf", update="wnnm", selector={"k": 8, "pool": "global"},
+                     estimator_params={"fallback": 10.0}, agent={"obs_scale": "robust"}),
 }
 
 
@@ -63,11 +73,11 @@ def build_preset(name: str, observation_space: Any, action_space: Any, seed: int
     parts = {
         "metric": METRICS.get(preset.metric)(**overrides.pop("metric", {})),
         "selector": TopKSelector(**{**preset.selector, **overrides.pop("selector", {})}),
-        "estimator": ESTIMATORS[preset.estimator](**overrides.pop("estimator", {})),
+        "estimator": ESTIMATORS[preset.estimator](**{**preset.estimator_params, **overrides.pop("estimator", {})}),
         "update": UPDATES.get(preset.update)(**overrides.pop("update", {})),
         "policy": POLICIES[preset.policy](**overrides.pop("policy", {})),
     }
-    return InstanceAgent(observation_space, action_space, seed=seed, **parts, **overrides)
+    return InstanceAgent(observation_space, action_space, seed=seed, **parts, **{**preset.agent, **overrides})
 
 
 def nsm_agent(observation_space: Any, action_space: Any, seed: int | None = None, **overrides) -> InstanceAgent:

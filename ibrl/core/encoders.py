@@ -361,23 +361,107 @@ class BinningEncoder(Encoder):
         return out.astype(self.dtype)
 
 
-def make_encoder(space: Any, global_features: Sequence[int] | None = None, obs_bins: int | Sequence[int] | None = None,
-                 obs_bins_warmup: int | None = None) -> Encoder:
-    """Build the :class:`Encoder` for ``space``, or a :class:`BinningEncoder` when ``obs_bins`` is given.
+class ScalingEncoder(Encoder):
+    """An :class:`Encoder` whose ``Box`` features are put on a common scale, so one kernel bandwidth fits every env.
 
-    ``obs_bins`` / ``obs_bins_warmup`` are :class:`BinningEncoder`'s ``bins``
-    and ``warmup``; ignored (``None``) for a space without a ``Box`` part.
+    ``mode="robust"``: ``(x - median) / (IQR / 1.349)`` (robust standard
+    deviations; the std if the IQR is 0, 1 if both are) from the first
+    ``warmup`` observations, then fixed for good; during the warm-up the
+    running mean and standard deviation of the observations so far are used
+    instead.  ``mode="bounds"``: ``(x - low) / (high - low)``, in [0, 1]
+    (every ``Box`` bound must be finite).  Discrete parts are kept; features
+    stay float64 and in the same order (global feature indices unchanged).
+
+    Raises
+    ------
+    ConfigError
+        If ``mode`` or ``warmup`` is invalid, or ``mode="bounds"`` meets an
+        infinite bound (the message says to use ``"robust"``).
+    """
+
+    MODES = ("robust", "bounds")
+
+    def __init__(self, space: Any, mode: str = "robust", warmup: int = 500,
+                 global_features: Sequence[int] | None = None):
+        super().__init__(space, global_features)
+        if mode not in self.MODES:
+            raise ConfigError(f"obs_scale must be one of {self.MODES} or None, got {mode!r}")
+        if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 1:
+            raise ConfigError(f"obs_scale warm-up must be an int >= 1, got {warmup!r}")
+        self.mode, self.warmup = mode, int(warmup)
+        cols, lows, highs, offset = [], [], [], 0
+        for _, part in self._parts:
+            if part.kind == "box":
+                cols.extend(range(offset, offset + part.size))
+                lows.append(part.low)
+                highs.append(part.high)
+            offset += part.size
+        self._box_cols = np.asarray(cols, dtype=np.int64)
+        low = np.concatenate(lows) if lows else np.empty(0)
+        high = np.concatenate(highs) if highs else np.empty(0)
+        self._fixed = mode == "bounds"
+        if self._fixed:
+            if not (np.isfinite(low).all() and np.isfinite(high).all()):
+                raise ConfigError(f"obs_scale='bounds': {space} has an infinite bound; use obs_scale='robust'")
+            self.center, self.scale = low, np.where(high > low, high - low, 1.0)
+        else:
+            self.center, self.scale = np.zeros(len(cols)), np.ones(len(cols))
+            self._sample: list[np.ndarray] = []
+            self._sum, self._sum_sq = np.zeros(len(cols)), np.zeros(len(cols))
+
+    @property
+    def warming_up(self) -> bool:
+        """Whether the robust statistics still wait for warm-up observations."""
+        return not self._fixed
+
+    def encode(self, obs: Any) -> np.ndarray:
+        """The observation with its ``Box`` features scaled (float64); raises as :meth:`Encoder.encode`."""
+        flat = self._flatten(obs).astype(np.float64)
+        values = flat[self._box_cols]
+        if not self._fixed:
+            self._sample.append(values.copy())
+            self._sum += values
+            self._sum_sq += values * values
+            n = len(self._sample)
+            if n >= self.warmup:
+                sample = np.stack(self._sample)
+                q25, q50, q75 = np.quantile(sample, [0.25, 0.5, 0.75], axis=0)
+                spread = (q75 - q25) / 1.349
+                std = sample.std(axis=0)
+                self.center = q50
+                self.scale = np.where(spread > 0, spread, np.where(std > 0, std, 1.0))
+                self._fixed, self._sample = True, []
+            else:
+                mean = self._sum / n
+                std = np.sqrt(np.maximum(self._sum_sq / n - mean * mean, 0.0))
+                self.center, self.scale = mean, np.where(std > 1e-12, std, 1.0)
+        flat[self._box_cols] = (values - self.center) / self.scale
+        return flat
+
+
+def make_encoder(space: Any, global_features: Sequence[int] | None = None, obs_bins: int | Sequence[int] | None = None,
+                 obs_bins_warmup: int | None = None, obs_scale: str | None = None) -> Encoder:
+    """Build the :class:`Encoder` for ``space``; a :class:`BinningEncoder` or :class:`ScalingEncoder` on request.
+
+    ``obs_bins`` / ``obs_bins_warmup`` are :class:`BinningEncoder`'s
+    ``bins`` and ``warmup``; ``obs_scale`` is :class:`ScalingEncoder`'s
+    ``mode``.  Both are ignored for a space without a ``Box`` part, and
+    cannot be combined.
 
     Raises
     ------
     ObservationError
         If ``space`` is not supported or ``global_features`` does not fit it.
     ConfigError
-        If the binning options are invalid.
+        If the binning or scaling options are invalid.
     """
-    if obs_bins is not None:
-        encoder = Encoder(space, global_features)
-        if not encoder.discrete:
-            return BinningEncoder(space, obs_bins, obs_bins_warmup, global_features)
+    if obs_bins is not None and obs_scale is not None:
+        raise ConfigError("give obs_bins (levels for hard-match metrics) or obs_scale (units for kernels), not both")
+    encoder = Encoder(space, global_features)
+    if encoder.discrete:
         return encoder
-    return Encoder(space, global_features)
+    if obs_bins is not None:
+        return BinningEncoder(space, obs_bins, obs_bins_warmup, global_features)
+    if obs_scale is not None:
+        return ScalingEncoder(space, obs_scale, global_features=global_features)
+    return encoder

@@ -336,8 +336,9 @@ def preset_yaml(name: str) -> str:
         *([f"  - override /policy: {preset.policy}"] if preset.policy != "epsilon_greedy" else []),
         "  - _self_",
         "agent:",
+        *[f"  {k}: {v}" for k, v in preset.agent.items()],
         f"  selector: {flow(preset.selector)}",
-        f"  estimator: {{_target_: ibrl.agents.{preset.estimator}}}",
+        f"  estimator: {flow({'_target_': f'ibrl.agents.{preset.estimator}', **preset.estimator_params})}",
     ]
     return "\n".join(lines) + "\n"
 

@@ -2,10 +2,15 @@
 
     d_t[i] = k(s_i, s_t) + decay * d_{t-1}[i-1]      (carry 0 across episode starts)
 
-with ``k`` in [0, 1].  Every stored instance gets a score, so a step is a
-dense O(N) pass; these are the natural metrics for continuous observations
-(``rbf``) and for discrete ones where partial agreement should count
-(``hamming``).  ``decay`` in [0, 1) bounds the scores by ``1 / (1 - decay)``.
+with ``k`` in [0, 1].  ``hamming`` (discrete features, partial agreement
+counts) gives every stored instance a score, so its step is a dense O(N)
+pass.  ``rbf`` (continuous features) is *compact*: its Gaussian is cut at
+``cutoff`` bandwidths and its history sum at ``horizon`` aligned steps, so
+a step's candidates are the instances within reach, found through a
+:class:`~ibrl.metrics.neighbour_index.RadiusIndex` (a tree block plus a
+scanned tail): sublinear in the chain, and exact with respect to the
+definition (the brute-force reference gives the same scores).
+``decay`` in [0, 1) bounds the scores by ``1 / (1 - decay)``.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import numpy as np
 
 from ibrl.core.errors import ConfigError
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
+from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
 
 
 class KernelMetric(HistoryMetric):
@@ -83,8 +89,9 @@ class KernelMetric(HistoryMetric):
             ids, anchor, out_idx = ids[keep] - 1, anchor[keep] - 1, np.flatnonzero(keep)
         else:
             out_idx = np.arange(n)
-        scale = 1.0
-        while ids.shape[0] and scale > 0.0:
+        scale, depth, horizon = 1.0, 0, getattr(self, "horizon", None)
+        while ids.shape[0] and scale > 0.0 and (horizon is None or depth < horizon):
+            depth += 1
             si, st = chain.slot_of(ids), chain.slot_of(anchor)
             a_i, a_t = chain.actions_buf[si], chain.actions_buf[st]
             diff_k = self.pair_kernel(chain, si, st)
@@ -95,8 +102,9 @@ class KernelMetric(HistoryMetric):
         return out
 
     def reference_score(self, chain, i: int, t: int) -> float:
-        total, scale = 0.0, 1.0
-        while i >= chain.start:
+        total, scale, depth, horizon = 0.0, 1.0, 0, getattr(self, "horizon", None)
+        while i >= chain.start and (horizon is None or depth < horizon):
+            depth += 1
             si, st = chain.slot_of(i), chain.slot_of(t)
             k = self.kernel(chain, chain.features_buf[si : si + 1], chain.actions_buf[si : si + 1], st)
             total += scale * float(k[0])
@@ -110,18 +118,45 @@ class KernelMetric(HistoryMetric):
 
 
 class RBFMetric(KernelMetric):
-    """Gaussian kernel on the features times an action-equality factor.
+    """Compact Gaussian kernel on the features times an action-equality factor, summed over ``horizon`` steps.
 
-    ``k(i, t) = exp(-||o_i - o_t||^2 / (2 bandwidth^2)) * [a_i == a_t]``
-    (the factor is dropped when ``match_action=False``).  ``bandwidth`` is in
-    the units of the encoded features (level codes for discrete spaces, raw
-    readings for continuous ones) and must be > 0; ``decay`` in [0, 1).
-    Invalid values raise ConfigError at construction.
+    ``k(i, t) = exp(-||o_i - o_t||^2 / (2 bandwidth^2)) * [a_i == a_t]`` when
+    ``||o_i - o_t|| <= cutoff * bandwidth``, else 0 (the action factor is
+    dropped when ``match_action=False``), and
+
+        d(i, t) = sum_{j < J} decay^j k(i - j, t - j)
+
+    where ``J <= horizon`` stops at the first episode start of either
+    history (the term at the start included), as the recurrence of the
+    module docstring with its carry cut after ``horizon`` steps.
+
+    Units.  ``bandwidth`` is in the units of the encoded features.  On a
+    ``Box`` env give the agent ``obs_scale="robust"`` (the ``kernel``
+    preset does), so every feature is in robust standard deviations and one
+    bandwidth means the same thing on every env; raw readings otherwise.
+
+    Empty neighbourhoods.  An instance farther than ``cutoff * bandwidth``
+    from every stored one (with its action) has no candidates: its scores
+    are all 0 and the estimator's ``fallback`` values it (the ``kernel``
+    preset's is optimistic, so new regions get explored).
+
+    Parameters (invalid values raise ConfigError at construction):
+    ``bandwidth`` > 0; ``decay`` in [0, 1); ``horizon`` int >= 1;
+    ``cutoff`` > 0 (in bandwidths; ``exp(-cutoff^2 / 2)`` is the smallest
+    non-zero ``k``); ``match_action``, ``include_current`` bools.
     """
 
-    def __init__(self, bandwidth: float = 1.0, decay: float = 0.5, match_action: bool = True, include_current: bool = True):
+    #: index tuning (not parameters: they change the cost, never the scores)
+    index_backend = "scipy"
+    index_min_tail = 64
+    index_tail_factor = 4.0
+
+    def __init__(self, bandwidth: float = 0.5, decay: float = 0.5, horizon: int = 4, cutoff: float = 3.0,
+                 match_action: bool = True, include_current: bool = True):
         self.bandwidth = bandwidth
         self.decay = decay
+        self.horizon = horizon
+        self.cutoff = cutoff
         self.match_action = match_action
         self.include_current = include_current
 
@@ -129,20 +164,87 @@ class RBFMetric(KernelMetric):
         super().validate()
         if not (_is_number(self.bandwidth) and self.bandwidth > 0 and math.isfinite(self.bandwidth)):
             raise ConfigError(f"rbf: bandwidth must be a positive number, got {self.bandwidth!r}")
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
+            raise ConfigError(f"rbf: horizon must be an integer >= 1, got {self.horizon!r}")
+        if not (_is_number(self.cutoff) and self.cutoff > 0 and math.isfinite(self.cutoff)):
+            raise ConfigError(f"rbf: cutoff must be a positive number (in bandwidths), got {self.cutoff!r}")
+
+    def scores_are_positive(self) -> bool:
+        return True
+
+    def _k(self, sq: np.ndarray) -> np.ndarray:
+        radius = float(self.cutoff) * float(self.bandwidth)
+        return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / float(self.bandwidth) ** 2)), 0.0)
 
     def kernel(self, chain, cand_feats, cand_actions, slot):
-        diff = cand_feats.astype(np.float64, copy=False) - chain.features_buf[slot].astype(np.float64)
-        k = np.exp(np.einsum("ij,ij->i", diff, diff) * (-0.5 / float(self.bandwidth) ** 2))
+        k = self._k(sq_dist(cand_feats.astype(np.float64, copy=False), chain.features_buf[slot].astype(np.float64)))
         if self.match_action:
             k *= cand_actions == chain.actions_buf[slot]
         return k
 
     def pair_kernel(self, chain, si, st):
         diff = chain.features_buf[si].astype(np.float64) - chain.features_buf[st].astype(np.float64)
-        k = np.exp(np.einsum("ij,ij->i", diff, diff) * (-0.5 / float(self.bandwidth) ** 2))
+        k = self._k(np.einsum("ij,ij->i", diff, diff))
         if self.match_action:
             k *= chain.actions_buf[si] == chain.actions_buf[st]
         return k
+
+    # ------------------------------------------------------------ fast path
+    def start_chain(self, chain) -> None:
+        self._index = RadiusIndex(self.index_backend, self.index_min_tail, self.index_tail_factor)
+        self._ep = np.zeros(1024, dtype=np.int64)  # time id -> time id of its episode's start
+        self._ring: list = []  # the last `horizon` direct matches: (ids, k) of steps t - horizon + 1 .. t
+
+    def _direct(self, chain, t: int) -> tuple[np.ndarray, np.ndarray]:
+        s_t = chain.slot_of(t)
+        x = chain.features_buf[s_t].astype(np.float64)
+        def read(ids):
+            return chain.features_buf[chain.slot_of(ids)].astype(np.float64)
+
+        ids, sq = self._index.query(read, x, float(self.cutoff) * float(self.bandwidth), chain.start, t)
+        k = np.exp(sq * (-0.5 / float(self.bandwidth) ** 2))
+        if self.match_action and ids.shape[0]:
+            same = chain.actions_buf[chain.slot_of(ids)] == chain.actions_buf[s_t]
+            ids, k = ids[same], k[same]
+        return ids, k
+
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if t >= self._ep.shape[0]:
+            self._ep = np.concatenate([self._ep, np.zeros(max(t + 1, self._ep.shape[0]), dtype=np.int64)])
+        opens = chain.actions_buf[chain.slot_of(t)] == -1 or t == chain.start
+        ep = self._ep
+        ep[t] = t if opens else ep[t - 1]
+        ring = self._ring
+        ring.append(self._direct(chain, t))
+        if len(ring) > self.horizon:
+            del ring[0]
+        ep_t, floor = int(ep[t]), chain.start
+        pieces_ids, pieces_w, scale = [], [], 1.0
+        for j in range(len(ring)):
+            if t - j < ep_t or scale == 0.0:
+                break
+            ids_u, k_u = ring[-1 - j]
+            if ids_u.shape[0]:
+                if j:
+                    i = ids_u + j
+                    keep = (ep[ids_u] == ep[i]) & (i >= floor)
+                    i, w = i[keep], k_u[keep] * scale
+                else:
+                    i, w = ids_u, k_u
+                pieces_ids.append(i)
+                pieces_w.append(w)
+            scale *= self.decay
+        if not pieces_ids:
+            return _EMPTY_IDS, _EMPTY_VALS
+        if len(pieces_ids) == 1:
+            return pieces_ids[0], pieces_w[0]
+        uniq, inverse = np.unique(np.concatenate(pieces_ids), return_inverse=True)
+        return uniq, np.bincount(inverse, weights=np.concatenate(pieces_w), minlength=uniq.shape[0])
+
+    def nbytes(self) -> int:
+        """Bytes of the index's block copy and the episode-start table."""
+        index = getattr(self, "_index", None)
+        return (index.nbytes() if index is not None else 0) + getattr(self, "_ep", _EMPTY_IDS).nbytes
 
 
 class HammingMetric(KernelMetric):

@@ -1,5 +1,5 @@
 # @package _global_
-# A kernel agent: RBF history kernel, global pool of K = 8, weighted mean, eq. 2 update.
+# A kernel agent: compact RBF history kernel on robustly scaled features, global pool of K = 8, weighted mean with an optimistic fallback, eq. 2 update.
 # Generated from PRESETS['kernel'] in ibrl/agents/presets.py by `python -m ibrl.experiment.schema`;
 # edit the preset there, not this file.
 defaults:
@@ -8,5 +8,6 @@ defaults:
   - override /update: wnnm
   - _self_
 agent:
+  obs_scale: robust
   selector: {k: 8, pool: global}
-  estimator: {_target_: ibrl.agents.WeightedMean}
+  estimator: {_target_: ibrl.agents.WeightedMean, fallback: 10.0}
