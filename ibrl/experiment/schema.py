@@ -133,6 +133,7 @@ BUILTIN_PARTS: dict[str, dict[str, Any]] = {
         "tabular_q": "ibrl.agents.TabularQ",
         "window_q": "ibrl.agents.WindowQ",
         "random": "ibrl.agents.RandomAgent",
+        "mfec": "ibrl.agents.MFECAgent",
         # a hand-coded agent: a behaviour drives the actions, fallback_action when it abstains
         "behaviour": Part("ibrl.experiment.build.BehaviourAgent", behaviour=Part("ibrl.agents.behaviours.Phototaxis")),
     },

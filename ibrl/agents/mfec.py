@@ -1,0 +1,288 @@
+"""Model-Free Episodic Control (Blundell et al. 2016): remember the best return seen from each state.
+
+Per action ``a`` a table ``Q_EC(., a)`` holds pairs (embedding, best
+discounted return seen after taking ``a`` there).  The value of a state is
+read from it:
+
+* exact hit (the embedding is stored): the stored value;
+* otherwise: the mean value of the ``k`` nearest stored embeddings
+  (Euclidean; fewer if the table holds fewer);
+* empty table: ``fallback`` (optimistic by default, so every action gets
+  tried).
+
+At the end of every episode (terminated *or* truncated: no bootstrap) each
+visited ``(state, action)`` gets its discounted return ``R_t``; a stored
+pair takes ``max(stored, R_t)``, a new one is inserted, evicting the least
+recently used entry (read as a neighbour or hit, or written) when the table
+is full.
+
+The embedding is the encoded observation (its ``Box`` features put in
+robust standard deviations by ``obs_scale``, see
+:class:`ibrl.core.encoders.ScalingEncoder`), or, when the observation has
+more than ``projection_above`` features, a fixed Gaussian random projection
+to ``projection_dim`` (seeded by ``seed``).  Neighbours come from a
+:class:`ECTable`'s k-d tree (:mod:`ibrl.metrics.neighbour_index`), rebuilt
+periodically, plus a brute-force scan of the entries written since: exact.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ibrl.agents.base import BaseAgent
+from ibrl.agents.policies import EpsilonGreedy
+from ibrl.agents.updates import _check_gamma
+from ibrl.core.errors import ConfigError
+from ibrl.metrics.neighbour_index import BACKENDS, build_tree, sq_dist, tree_knn
+
+
+class ECTable:
+    """One action's episodic table: at most ``capacity`` (embedding, value) rows, LRU eviction, exact kNN.
+
+    Rows ``[0, size)`` are live.  A tree indexes a snapshot of the rows
+    ``[0, block_n)``; rows written since (new or overwritten) are *dirty*
+    and, with the rows past the snapshot, scanned by brute force, so
+    :meth:`knn` is exact: the clean rows' ``k`` nearest are among the tree's
+    ``k + dirty`` nearest.  Stored for pickling with plain arrays (the tree
+    pickles too).
+    """
+
+    def __init__(self, dim: int, capacity: int, backend: str = "scipy", min_tail: int = 64, tail_factor: float = 4.0):
+        self.dim, self.capacity, self.backend = dim, capacity, backend
+        self.min_tail, self.tail_factor = min_tail, tail_factor
+        self.keys = np.zeros((min(capacity, 1024), dim))
+        self.values = np.zeros(self.keys.shape[0])
+        self.last_used = np.zeros(self.keys.shape[0], dtype=np.int64)
+        self.size = 0
+        self._rows: dict[bytes, int] = {}
+        self._tree, self._block_n = None, 0
+        self._dirty = np.zeros(self.keys.shape[0], dtype=bool)
+        self._n_dirty = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def lookup(self, key: np.ndarray) -> int | None:
+        """Row of an exact hit, or None."""
+        return self._rows.get(key.tobytes())
+
+    def knn(self, key: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, sq)`` of the ``min(k, size)`` nearest live rows to ``key``, nearest first (ties: lower row first)."""
+        n = self.size
+        k = min(k, n)
+        if k == 0:
+            return np.empty(0, dtype=np.int64), np.empty(0)
+        scanned = n - self._block_n + self._n_dirty
+        if scanned > max(self.min_tail, self.tail_factor * math.sqrt(max(self._block_n, 1))):
+            self._rebuild()
+        cand = []
+        if self._tree is not None:
+            want = min(k + self._n_dirty, self._block_n)
+            rows, _ = tree_knn(self._tree, key, want, self.backend)
+            if self._n_dirty:
+                rows = rows[~self._dirty[rows]]
+            cand.append(rows)
+        if self._n_dirty:
+            cand.append(np.flatnonzero(self._dirty[: self._block_n]))
+        if n > self._block_n:
+            cand.append(np.arange(self._block_n, n, dtype=np.int64))
+        rows = np.concatenate(cand) if len(cand) > 1 else cand[0]
+        sq = sq_dist(self.keys[rows], key)
+        order = np.lexsort((rows, sq))[:k]
+        return rows[order], sq[order]
+
+    def _rebuild(self) -> None:
+        self._block_n = self.size
+        self._tree = build_tree(self.keys[: self.size].copy(), self.backend)
+        self._dirty[:] = False
+        self._n_dirty = 0
+
+    def _mark(self, row: int) -> None:
+        if row < self._block_n and not self._dirty[row]:
+            self._dirty[row] = True
+            self._n_dirty += 1
+
+    def write(self, key: np.ndarray, value: float, clock: int) -> None:
+        """``max`` into an exact hit, else insert (evicting the least recently used row when full)."""
+        raw = key.tobytes()
+        row = self._rows.get(raw)
+        if row is not None:
+            if value > self.values[row]:
+                self.values[row] = value
+            self.last_used[row] = clock
+            return
+        if self.size < self.capacity:
+            if self.size == self.keys.shape[0]:
+                grow = min(self.capacity, 2 * self.size) - self.size
+                self.keys = np.concatenate([self.keys, np.zeros((grow, self.dim))])
+                self.values = np.concatenate([self.values, np.zeros(grow)])
+                self.last_used = np.concatenate([self.last_used, np.zeros(grow, dtype=np.int64)])
+                self._dirty = np.concatenate([self._dirty, np.zeros(grow, dtype=bool)])
+            row = self.size
+            self.size += 1
+        else:
+            row = int(np.argmin(self.last_used[: self.size]))
+            del self._rows[self.keys[row].tobytes()]
+            self._mark(row)
+        self.keys[row] = key
+        self.values[row] = value
+        self.last_used[row] = clock
+        self._rows[raw] = row
+
+    def nbytes(self) -> int:
+        return self.keys.nbytes + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
+
+
+class MFECAgent(BaseAgent):
+    """Model-Free Episodic Control (see the module docstring for the algorithm).
+
+    Parameters
+    ----------
+    observation_space, action_space:
+        The env's spaces; actions ``Discrete``.
+    k:
+        Neighbours averaged for a state not stored (int >= 1).
+    gamma:
+        Discount of the returns written at episode end, in [0, 1].
+    epsilon:
+        Exploration rate of the epsilon-greedy policy, in [0, 1].
+    capacity:
+        Rows per action table (int >= 1); least recently used evicted.
+    fallback:
+        Value of every action whose table is empty (finite float; high is
+        optimistic).
+    obs_scale:
+        Units of ``Box`` features (``"robust"``, ``"bounds"`` or ``None``
+        for raw; :class:`ibrl.core.encoders.ScalingEncoder`).
+    projection_above, projection_dim:
+        Observations wider than ``projection_above`` features are embedded
+        by a fixed Gaussian random projection to ``projection_dim``.
+    seed:
+        Seeds the policy and the projection.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first invalid parameter.
+    """
+
+    def __init__(self, observation_space: Any, action_space: Any, k: int = 11, gamma: float = 0.99,
+                 epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
+                 obs_scale: str | None = "robust", projection_above: int = 64, projection_dim: int = 32,
+                 seed: int | None = None):
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.k = k
+        self.gamma = gamma
+        self.epsilon = epsilon
+        self.capacity = capacity
+        self.fallback = fallback
+        self.obs_scale = obs_scale
+        self.projection_above = projection_above
+        self.projection_dim = projection_dim
+        self.seed = seed
+        for name in ("k", "capacity", "projection_above", "projection_dim"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"mfec: {name} must be an integer >= 1, got {value!r}")
+        _check_gamma(gamma)
+        if not (isinstance(fallback, (int, float)) and not isinstance(fallback, bool) and math.isfinite(fallback)):
+            raise ConfigError(f"mfec: fallback must be a finite number, got {fallback!r}")
+        self._setup(observation_space, action_space, seed, obs_scale=obs_scale)
+        self.policy = EpsilonGreedy(epsilon)
+        self.policy.validate()
+        self.policy.seed(seed)
+        n = self.encoder.n_features
+        self._projection = None
+        if n > projection_above:
+            rng = np.random.default_rng(None if seed is None else seed + 7_919)
+            self._projection = rng.normal(0.0, 1.0 / math.sqrt(projection_dim), size=(n, projection_dim))
+        dim = projection_dim if self._projection is not None else n
+        self.tables = [ECTable(dim, int(capacity)) for _ in range(self.n_actions)]
+        self._clock = 0
+        self._episode: list[tuple[np.ndarray, int]] = []
+        self._rewards: list[float] = []
+        self._key: np.ndarray | None = None
+        self._q = np.zeros(self.n_actions)
+
+    # ------------------------------------------------------------ values
+    def embed(self, obs: Any) -> np.ndarray:
+        """The embedding of ``obs``: float64 ``(dim,)`` (validated by the encoder)."""
+        x = self.encoder.encode(obs).astype(np.float64)
+        return x if self._projection is None else x @ self._projection
+
+    def values_of(self, key: np.ndarray) -> np.ndarray:
+        """``Q_EC(key, a)`` for every action (float64 ``(n_actions,)``); marks the rows read as used."""
+        self._clock += 1
+        q = np.empty(self.n_actions)
+        for a, table in enumerate(self.tables):
+            row = table.lookup(key)
+            if row is not None:
+                q[a] = table.values[row]
+                table.last_used[row] = self._clock
+            elif table.size == 0:
+                q[a] = float(self.fallback)
+            else:
+                rows, _ = table.knn(key, self.k)
+                q[a] = float(table.values[rows].mean())
+                table.last_used[rows] = self._clock
+        return q
+
+    def action_values(self) -> np.ndarray:
+        """``Q_EC`` of the current observation (a copy)."""
+        return self._q.copy()
+
+    # ------------------------------------------------------------ protocol
+    def _act(self, key: np.ndarray) -> int:
+        self._key = key
+        self._q = self.values_of(key)
+        self._proposed = self.policy.select(self._q, self.greedy)
+        return self._proposed
+
+    def begin_episode(self, obs: Any, info: dict | None = None) -> int:
+        """Start an episode (an unfinished one is dropped unwritten) and return the first action."""
+        self._episode, self._rewards = [], []
+        return self._act(self.embed(obs))
+
+    def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
+             info: dict | None = None) -> int:
+        """Record ``(previous state, executed action, reward)``; at an episode's end write its returns."""
+        action = self._check_executed(executed_action)
+        reward = self._check_reward(reward)
+        key = self.embed(obs)
+        self._episode.append((self._key, action))
+        self._rewards.append(reward)
+        if terminated or truncated:
+            if self.learning:
+                self._write_episode()
+            self._episode, self._rewards = [], []
+            self._key = key
+            self._q = self.values_of(key)
+            self._proposed = None
+            return int(np.argmax(self._q))
+        return self._act(key)
+
+    def _write_episode(self) -> None:
+        ret = 0.0
+        for (key, action), reward in zip(reversed(self._episode), reversed(self._rewards)):
+            ret = reward + self.gamma * ret
+            self._clock += 1
+            self.tables[action].write(key, ret, self._clock)
+
+    def learn_from_suppressed(self, action: int, reward: float) -> None:
+        """A reflex vetoed ``action`` in the previous state: write ``reward`` as its return there (by max, as any return)."""
+        action = self._check_executed(action)
+        reward = self._check_reward(reward)
+        if self.learning and self._episode:
+            self._clock += 1
+            self.tables[action].write(self._episode[-1][0], reward, self._clock)
+
+    def nbytes(self) -> int:
+        """Bytes of the tables' arrays."""
+        return sum(t.nbytes() for t in self.tables)
+
+
+__all__ = ["MFECAgent", "ECTable", "BACKENDS"]
