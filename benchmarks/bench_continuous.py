@@ -1,0 +1,134 @@
+"""Per-step cost on continuous observations: indexed rbf, mfec and binned nsm beside their brute-force references.
+
+    python benchmarks/bench_continuous.py [--sizes 1000 10000 100000] [--steps 300] [--backend scipy]
+
+A CartPole-v1 stream (random actions, episodes reset as they end, seed 0)
+fills each structure to N instances, then ``--steps`` more steps are timed:
+
+* ``rbf``: append + ``sparse_scores`` of :class:`~ibrl.metrics.RBFMetric`
+  (defaults) on robustly scaled features (``ScalingEncoder``), against its
+  brute-force ``reference_scores`` (the metric's own definition over every
+  stored instance);
+* ``mfec``: one step of :class:`~ibrl.agents.MFECAgent`'s tables holding N
+  stored states *per action*: the values of both actions (k = 11
+  neighbours each) plus one write (the amortised episode-end update),
+  against a brute-force kNN (``argpartition`` over every stored row);
+* ``nsm binned``: append + ``sparse_scores`` of NSM on 8-level binned
+  features, against its ``reference_scores``.
+
+References are timed on a few steps only (they are slow by design).  The
+table gives µs per step; the speed-up is reference / fast.  Timings depend
+on the machine and on its load: compare rows of one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium
+import numpy as np
+
+from ibrl.agents.mfec import ECTable
+from ibrl.core import InstanceChain
+from ibrl.core.encoders import make_encoder
+from ibrl.metrics import NSMMetric, RBFMetric
+
+
+def cartpole_stream(n: int, seed: int = 0):
+    """``(action or None, raw observation)`` for ``n`` steps of random CartPole play."""
+    env = gymnasium.make("CartPole-v1")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    items = [(None, obs)]
+    while len(items) < n:
+        action = int(rng.integers(2))
+        obs, _, term, trunc, _ = env.step(action)
+        items.append((action, obs))
+        if term or trunc:
+            obs, _ = env.reset()
+            items.append((None, obs))
+    return env.observation_space, items[:n]
+
+
+def _feed(chain, encoder, item):
+    action, obs = item
+    feats = encoder.encode(obs)
+    if action is None:
+        chain.begin_episode(feats)
+    else:
+        chain.append(action, feats, 1.0)
+
+
+def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, stream):
+    encoder = make_encoder(space, **encoder_kwargs)
+    chain = InstanceChain(4, 2, feature_dtype=encoder.dtype, feature_levels=encoder.feature_levels)
+    metric = metric_factory()
+    for item in stream[:n]:
+        _feed(chain, encoder, item)
+        metric.sparse_scores(chain)  # the agent calls it after every append
+    start = time.perf_counter()
+    for item in stream[n : n + steps]:
+        _feed(chain, encoder, item)
+        metric.sparse_scores(chain)
+    fast = (time.perf_counter() - start) / steps
+    reference = metric_factory()
+    start = time.perf_counter()
+    for item in stream[n + steps : n + steps + ref_steps]:
+        _feed(chain, encoder, item)
+        reference.reference_scores(chain)
+    return fast, (time.perf_counter() - start) / ref_steps
+
+
+def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
+    encoder = make_encoder(space, obs_scale="robust")
+    keys = np.stack([encoder.encode(obs) for _, obs in stream])
+    rng = np.random.default_rng(1)
+    tables = [ECTable(4, n + steps + 1, backend=backend) for _ in range(2)]
+    for a, table in enumerate(tables):
+        for i, key in enumerate(keys[:n] + 1e-9 * a):
+            table.write(key, float(rng.normal()), i)
+        table.knn(keys[0], k)  # builds the tree, as the running agent has
+    probes = keys[n : n + steps]
+    start = time.perf_counter()
+    for j, key in enumerate(probes):
+        for table in tables:
+            rows, _ = table.knn(key, k)
+            table.values[rows].mean()
+        tables[j % 2].write(key, 1.0, n + j)
+    fast = (time.perf_counter() - start) / steps
+    start = time.perf_counter()
+    for key in probes[:ref_steps]:
+        for table in tables:
+            sq = ((table.keys[: table.size] - key) ** 2).sum(axis=1)
+            table.values[np.argpartition(sq, k)[:k]].mean()
+    return fast, (time.perf_counter() - start) / ref_steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--ref-steps", type=int, default=5)
+    parser.add_argument("--backend", default="scipy", choices=["scipy", "sklearn"])
+    args = parser.parse_args()
+    total = max(args.sizes) + args.steps + args.ref_steps + 10
+    space, stream = cartpole_stream(total)
+    RBFMetric.index_backend = args.backend
+    bench_metric(RBFMetric, {"obs_scale": "robust"}, 300, 10, 1, space, stream)  # imports the tree backend
+
+    rows = []
+    for n in args.sizes:
+        rows.append(("rbf", n, *bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps,
+                                             space, stream)))
+        rows.append(("mfec", n, *bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend)))
+        rows.append(("nsm binned", n, *bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps,
+                                                    space, stream)))
+    print(f"backend {args.backend}; µs per step (CartPole-v1 stream)")
+    print(f"{'structure':<12} {'N':>8} {'fast µs':>10} {'reference µs':>14} {'speed-up':>9}")
+    for name, n, fast, ref in rows:
+        print(f"{name:<12} {n:>8} {fast * 1e6:>10.1f} {ref * 1e6:>14.1f} {ref / fast:>8.0f}x")
+
+
+if __name__ == "__main__":
+    main()

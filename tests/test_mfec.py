@@ -1,0 +1,139 @@
+"""MFEC: table values equal a brute-force kNN, max updates at episode end, LRU eviction, pickling, CartPole."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium import spaces
+from hypothesis import given, settings, strategies as st
+
+from ibrl.agents import MFECAgent, make_agent
+from ibrl.agents.mfec import ECTable
+from ibrl.core import ConfigError
+from ibrl.metrics.neighbour_index import BACKENDS
+
+
+def _brute_knn(keys, key, k):
+    sq = ((keys - key) ** 2).sum(axis=1)
+    return np.lexsort((np.arange(len(keys)), sq))[:k]
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.integers(1, 5), capacity=st.integers(1, 60), k=st.integers(1, 12),
+       backend=st.sampled_from(BACKENDS))
+def test_table_knn_equals_brute_force_with_writes_and_evictions(seed, dim, capacity, k, backend):
+    rng = np.random.default_rng(seed)
+    table = ECTable(dim, capacity, backend=backend, min_tail=3, tail_factor=1.0)
+    pool = rng.normal(size=(40, dim))  # a finite pool, so exact hits (max updates) happen too
+    stored: dict[bytes, float] = {}
+    for clock in range(1, 200):
+        key = pool[rng.integers(len(pool))] if rng.random() < 0.5 else rng.normal(size=dim)
+        value = float(rng.normal())
+        table.write(key, value, clock)
+        live = table.keys[: table.size]
+        assert table.size == min(capacity, table.size) and len({r.tobytes() for r in live}) == table.size
+        if key.tobytes() in stored:
+            stored[key.tobytes()] = max(stored[key.tobytes()], value)
+        else:
+            stored[key.tobytes()] = value
+        row = table.lookup(key)
+        assert table.values[row] == stored[key.tobytes()] or table.size == capacity
+        query = rng.normal(size=dim)
+        rows, sq = table.knn(query, k)
+        want = _brute_knn(live, query, k)
+        assert rows.tolist() == want.tolist()
+        assert np.allclose(sq, ((live[want] - query) ** 2).sum(axis=1))
+
+
+def test_agent_values_are_hit_or_knn_mean_or_fallback():
+    box = spaces.Box(-10.0, 10.0, shape=(3,), dtype=np.float64)
+    agent = MFECAgent(box, spaces.Discrete(2), k=3, obs_scale=None, fallback=77.0, seed=0)
+    rng = np.random.default_rng(1)
+    keys = rng.normal(size=(30, 3))
+    for i, key in enumerate(keys):
+        agent.tables[0].write(key, float(i), i + 1)
+    q = agent.values_of(keys[4])
+    assert q[0] == 4.0 and q[1] == 77.0  # exact hit; empty table
+    x = rng.normal(size=3)
+    nearest = _brute_knn(keys, x, 3)
+    assert np.isclose(agent.values_of(x)[0], np.mean(nearest.astype(float)))
+
+
+def test_episode_end_writes_discounted_returns_by_max():
+    box = spaces.Box(-10.0, 10.0, shape=(1,), dtype=np.float64)
+    agent = MFECAgent(box, spaces.Discrete(2), gamma=0.5, epsilon=0.0, obs_scale=None, seed=0)
+    obs = [np.array([float(v)]) for v in range(4)]
+    agent.begin_episode(obs[0])
+    for t in (1, 2, 3):
+        agent.step(obs[t], 1.0, t == 3, False, executed_action=0)
+    table = agent.tables[0]
+    assert [table.values[table.lookup(o)] for o in obs[:3]] == [1.75, 1.5, 1.0]
+    agent.begin_episode(obs[0])  # a worse return does not lower the stored best
+    agent.step(obs[1], 0.0, True, False, executed_action=0)
+    assert table.values[table.lookup(obs[0])] == 1.75
+
+
+def test_full_table_evicts_the_least_recently_used():
+    table = ECTable(1, 3)
+    for clock, v in enumerate((0.0, 1.0, 2.0), start=1):
+        table.write(np.array([v]), v, clock)
+    table.last_used[table.lookup(np.array([0.0]))] = 10  # 0.0 read recently; 1.0 is now the oldest
+    table.write(np.array([5.0]), 5.0, 11)
+    assert table.lookup(np.array([1.0])) is None
+    assert {float(k[0]) for k in table.keys[: table.size]} == {0.0, 2.0, 5.0}
+
+
+def test_wide_observations_are_randomly_projected_and_the_agent_pickles():
+    wide = spaces.Box(-1.0, 1.0, shape=(100,), dtype=np.float64)
+    agent = MFECAgent(wide, spaces.Discrete(3), projection_dim=8, seed=4)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-1, 1, size=100)
+    agent.begin_episode(obs)
+    for _ in range(20):
+        agent.step(rng.uniform(-1, 1, size=100), 1.0, False, False)
+    agent.step(obs, 1.0, True, False)
+    assert agent.tables[0].dim == 8 and agent.embed(obs).shape == (8,)
+    restored = pickle.loads(pickle.dumps(agent))
+    probe = rng.uniform(-1, 1, size=100)
+    assert np.array_equal(restored.values_of(restored.embed(probe)), agent.values_of(agent.embed(probe)))
+
+
+@pytest.mark.parametrize("params, match", [({"k": 0}, "k must"), ({"capacity": 0}, "capacity"),
+                                           ({"fallback": float("nan")}, "fallback"), ({"gamma": 2.0}, "gamma")])
+def test_bad_mfec_parameters_raise(params, match):
+    with pytest.raises(ConfigError, match=match):
+        MFECAgent(spaces.Box(-1.0, 1.0, shape=(2,)), spaces.Discrete(2), **params)
+
+
+def _train_and_eval(agent, env_id, steps, seed, episodes=10):
+    env = gymnasium.make(env_id)
+    obs, _ = env.reset(seed=seed)
+    action = agent.begin_episode(obs)
+    for _ in range(steps):
+        obs, r, term, trunc, _ = env.step(action)
+        action = agent.step(obs, r, term, trunc)
+        if term or trunc:
+            obs, _ = env.reset()
+            action = agent.begin_episode(obs)
+    player, returns = agent.frozen_copy(), []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + 1_000_000 + k)
+        action, total, done = player.begin_episode(obs), 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(action)
+            total += r
+            done = term or trunc
+            action = player.step(obs, r, term, trunc)
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+@pytest.mark.slow
+def test_mfec_learns_cartpole_with_its_defaults():
+    env = gymnasium.make("CartPole-v1")
+    agent = make_agent("mfec", env.observation_space, env.action_space, seed=3)
+    # measured 1xx.x with this seed; random play scores about 22
+    assert _train_and_eval(agent, "CartPole-v1", 8_000, seed=3) > 60.0
