@@ -45,7 +45,11 @@ class WeightedMean(_MeanEstimator):
     """``Q(s_t, a) = sum_i d_i Q(s_i, a) / sum_i d_i`` over the neighbours (seed, eq. 1).
 
     ``fallback`` (finite float): the value of an action with no neighbours
-    (0: neutral; a high value makes unexplored situations optimistic).
+    (0: neutral; a high value makes unexplored situations optimistic).  With
+    a compact metric (``rbf``) an instance farther than its reach from every
+    stored one has no neighbours at all; the ``kernel`` preset sets
+    ``fallback=10`` (``1 / (1 - gamma)`` for rewards <= 1 at gamma 0.9) so
+    such instances are tried rather than avoided.
     """
 
     weighted = True
