@@ -36,8 +36,14 @@ def _feed(chain, item):
 
 
 def _metric(params, backend):
-    m = RBFMetric(**params)
+    m = _reference(params)
     m.index_backend, m.index_min_tail, m.index_tail_factor = backend, 4, 1.0  # rebuild often
+    return m
+
+
+def _reference(params):
+    m = RBFMetric(**params)
+    m.SHRINK_FROM = 10.0  # the bandwidth shrinks within these short chains
     return m
 
 
@@ -48,16 +54,17 @@ def _metric(params, backend):
     decay=st.sampled_from([0.0, 0.5, 0.9]),
     horizon=st.integers(1, 6),
     cutoff=st.floats(0.5, 4.0),
+    shrink=st.sampled_from([0.0, 0.25, 1.0]),
     match_action=st.booleans(),
     include_current=st.booleans(),
     n_features=st.integers(1, 4),
     capacity=st.one_of(st.none(), st.integers(3, 40)),
     backend=st.sampled_from(BACKENDS),
 )
-def test_indexed_rbf_equals_reference_on_random_continuous_chains(seed, bandwidth, decay, horizon, cutoff,
+def test_indexed_rbf_equals_reference_on_random_continuous_chains(seed, bandwidth, decay, horizon, cutoff, shrink,
                                                                   match_action, include_current, n_features,
                                                                   capacity, backend):
-    params = dict(bandwidth=bandwidth, decay=decay, horizon=horizon, cutoff=cutoff, match_action=match_action,
+    params = dict(bandwidth=bandwidth, decay=decay, horizon=horizon, cutoff=cutoff, shrink=shrink, match_action=match_action,
                   include_current=include_current)
     stream = _continuous_stream(np.random.default_rng(seed), 120, n_features, 3, 12, 1.0)
     chain = InstanceChain(n_features, 3, feature_dtype=np.float64)
@@ -66,7 +73,7 @@ def test_indexed_rbf_equals_reference_on_random_continuous_chains(seed, bandwidt
     for step, item in enumerate(stream):
         _feed(chain, item)
         got = fast.scores(chain)
-        want = RBFMetric(**params).reference_scores(chain)
+        want = _reference(params).reference_scores(chain)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15, err_msg=f"step {step}")
         if capped is not None:
             _feed(capped, item)
@@ -113,14 +120,15 @@ def test_indexed_metric_pickles_mid_chain():
         assert np.array_equal(m.scores(chain), twin.scores(twin_chain))
 
 
-@parametrize_with_checks([RBFMetric(horizon=2, cutoff=1.5), RBFMetric(decay=0.9, horizon=8, include_current=False)],
+@parametrize_with_checks([RBFMetric(horizon=2, cutoff=1.5), RBFMetric(decay=0.9, horizon=8, include_current=False),
+                          RBFMetric(bandwidth=2.0, shrink=0.5)],
                          n_steps=160, seeds=(0, 1))
 def test_rbf_variants_pass_every_metric_check(metric, check):
     check(metric)
 
 
 @pytest.mark.parametrize("params, match", [({"horizon": 0}, "horizon"), ({"cutoff": 0.0}, "cutoff"),
-                                           ({"horizon": 1.5}, "horizon")])
+                                           ({"horizon": 1.5}, "horizon"), ({"shrink": -0.1}, "shrink")])
 def test_bad_rbf_parameters_raise(params, match):
     from ibrl.core import ConfigError
 

@@ -38,12 +38,17 @@ class KernelMetric(HistoryMetric):
         _check_flag(self, "match_action")
 
     @abc.abstractmethod
-    def kernel(self, chain, cand_feats: np.ndarray, cand_actions: np.ndarray, slot: int) -> np.ndarray:
-        """``k(i, t)`` in [0, 1] for candidate rows (features ``(m, n_features)``, actions ``(m,)``) against ``slot``; float64 ``(m,)``."""
+    def kernel(self, chain, cand_feats: np.ndarray, cand_actions: np.ndarray, slot: int, t: int | None = None) -> np.ndarray:
+        """``k(i, t)`` in [0, 1] for candidate rows (features ``(m, n_features)``, actions ``(m,)``) against ``slot``; float64 ``(m,)``.
 
-    def pair_kernel(self, chain, si: np.ndarray, st: np.ndarray) -> np.ndarray:
-        """``k`` for each pair of slots ``(si[j], st[j])``: float64 ``(len(si),)``; override with a vectorised form."""
-        return np.array([self.kernel(chain, chain.features_buf[a : a + 1], chain.actions_buf[a : a + 1], b)[0] for a, b in zip(si, st)])
+        ``t`` is the time id held in ``slot`` (for kernels that change with time; ignored by default).
+        """
+
+    def pair_kernel(self, chain, si: np.ndarray, st: np.ndarray, t_ids: np.ndarray | None = None) -> np.ndarray:
+        """``k`` for each pair of slots ``(si[j], st[j])`` (``t_ids``: the time ids in ``st``): float64 ``(len(si),)``."""
+        t_ids = [None] * len(si) if t_ids is None else t_ids
+        return np.array([self.kernel(chain, chain.features_buf[a : a + 1], chain.actions_buf[a : a + 1], b, u)[0]
+                         for a, b, u in zip(si, st, t_ids)])
 
     def _candidates(self, chain, floor: int, t: int):
         if chain.capacity is None or t <= chain.capacity:
@@ -58,7 +63,7 @@ class KernelMetric(HistoryMetric):
             return _EMPTY_IDS, _EMPTY_VALS
         feats, actions = self._candidates(chain, floor, t)
         s_t = chain.slot_of(t)
-        vals = self.kernel(chain, feats, actions, s_t)
+        vals = self.kernel(chain, feats, actions, s_t, t)
         if chain.actions_buf[s_t] != -1 and prev_scores.shape[0] and self.decay:
             # prev_ids is contiguous (every candidate gets a score), starting at prev_floor;
             # carried[j] (id floor + j) = d_{t-1}[floor + j - 1], stored at prev index floor + j - 1 - prev_floor
@@ -94,7 +99,7 @@ class KernelMetric(HistoryMetric):
             depth += 1
             si, st = chain.slot_of(ids), chain.slot_of(anchor)
             a_i, a_t = chain.actions_buf[si], chain.actions_buf[st]
-            diff_k = self.pair_kernel(chain, si, st)
+            diff_k = self.pair_kernel(chain, si, st, anchor)
             out[out_idx] += scale * diff_k
             alive = (a_i != -1) & (a_t != -1) & (ids - 1 >= chain.start)
             ids, anchor, out_idx = ids[alive] - 1, anchor[alive] - 1, out_idx[alive]
@@ -106,7 +111,7 @@ class KernelMetric(HistoryMetric):
         while i >= chain.start and (horizon is None or depth < horizon):
             depth += 1
             si, st = chain.slot_of(i), chain.slot_of(t)
-            k = self.kernel(chain, chain.features_buf[si : si + 1], chain.actions_buf[si : si + 1], st)
+            k = self.kernel(chain, chain.features_buf[si : si + 1], chain.actions_buf[si : si + 1], st, t)
             total += scale * float(k[0])
             if chain.actions_buf[si] == -1 or chain.actions_buf[st] == -1:
                 break
@@ -151,9 +156,13 @@ class RBFMetric(KernelMetric):
     index_min_tail = 64
     index_tail_factor = 4.0
 
+    #: instances before the bandwidth starts to shrink
+    SHRINK_FROM = 1000.0
+
     def __init__(self, bandwidth: float = 0.5, decay: float = 0.5, horizon: int = 4, cutoff: float = 3.0,
-                 match_action: bool = True, include_current: bool = True):
+                 shrink: float = 0.0, match_action: bool = True, include_current: bool = True):
         self.bandwidth = bandwidth
+        self.shrink = shrink
         self.decay = decay
         self.horizon = horizon
         self.cutoff = cutoff
@@ -168,23 +177,33 @@ class RBFMetric(KernelMetric):
             raise ConfigError(f"rbf: horizon must be an integer >= 1, got {self.horizon!r}")
         if not (_is_number(self.cutoff) and self.cutoff > 0 and math.isfinite(self.cutoff)):
             raise ConfigError(f"rbf: cutoff must be a positive number (in bandwidths), got {self.cutoff!r}")
+        if not (_is_number(self.shrink) and 0 <= self.shrink <= 1):
+            raise ConfigError(f"rbf: shrink must be a number in [0, 1], got {self.shrink!r}")
 
     def scores_are_positive(self) -> bool:
         return True
 
-    def _k(self, sq: np.ndarray) -> np.ndarray:
-        radius = float(self.cutoff) * float(self.bandwidth)
-        return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / float(self.bandwidth) ** 2)), 0.0)
+    def width(self, t) -> float | np.ndarray:
+        """The bandwidth at anchor time id(s) ``t``: ``bandwidth * min(1, SHRINK_FROM / (t + 1)) ** shrink``."""
+        t = np.asarray(t, dtype=np.float64)
+        return float(self.bandwidth) * np.minimum(1.0, self.SHRINK_FROM / (t + 1.0)) ** float(self.shrink)
 
-    def kernel(self, chain, cand_feats, cand_actions, slot):
-        k = self._k(sq_dist(cand_feats.astype(np.float64, copy=False), chain.features_buf[slot].astype(np.float64)))
+    def _k(self, sq: np.ndarray, h) -> np.ndarray:
+        radius = float(self.cutoff) * h
+        return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / (h * h))), 0.0)
+
+    def kernel(self, chain, cand_feats, cand_actions, slot, t=None):
+        if t is None:
+            raise ValueError("rbf: kernel() needs the anchor's time id t (the bandwidth depends on it)")
+        k = self._k(sq_dist(cand_feats.astype(np.float64, copy=False), chain.features_buf[slot].astype(np.float64)),
+                    float(self.width(t)))
         if self.match_action:
             k *= cand_actions == chain.actions_buf[slot]
         return k
 
-    def pair_kernel(self, chain, si, st):
+    def pair_kernel(self, chain, si, st, t_ids=None):
         diff = chain.features_buf[si].astype(np.float64) - chain.features_buf[st].astype(np.float64)
-        k = self._k(np.einsum("ij,ij->i", diff, diff))
+        k = self._k(np.einsum("ij,ij->i", diff, diff), self.width(t_ids))
         if self.match_action:
             k *= chain.actions_buf[si] == chain.actions_buf[st]
         return k
@@ -198,11 +217,13 @@ class RBFMetric(KernelMetric):
     def _direct(self, chain, t: int) -> tuple[np.ndarray, np.ndarray]:
         s_t = chain.slot_of(t)
         x = chain.features_buf[s_t].astype(np.float64)
+        h = float(self.width(t))
+
         def read(ids):
             return chain.features_buf[chain.slot_of(ids)].astype(np.float64)
 
-        ids, sq = self._index.query(read, x, float(self.cutoff) * float(self.bandwidth), chain.start, t)
-        k = np.exp(sq * (-0.5 / float(self.bandwidth) ** 2))
+        ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t)
+        k = np.exp(sq * (-0.5 / (h * h)))
         if self.match_action and ids.shape[0]:
             same = chain.actions_buf[chain.slot_of(ids)] == chain.actions_buf[s_t]
             ids, k = ids[same], k[same]
@@ -255,13 +276,13 @@ class HammingMetric(KernelMetric):
         self.match_action = match_action
         self.include_current = include_current
 
-    def kernel(self, chain, cand_feats, cand_actions, slot):
+    def kernel(self, chain, cand_feats, cand_actions, slot, t=None):
         k = (cand_feats == chain.features_buf[slot]).mean(axis=1)
         if self.match_action:
             k *= cand_actions == chain.actions_buf[slot]
         return k
 
-    def pair_kernel(self, chain, si, st):
+    def pair_kernel(self, chain, si, st, t_ids=None):
         k = (chain.features_buf[si] == chain.features_buf[st]).mean(axis=1)
         if self.match_action:
             k *= chain.actions_buf[si] == chain.actions_buf[st]
