@@ -125,8 +125,8 @@ class KernelMetric(HistoryMetric):
 class RBFMetric(KernelMetric):
     """Compact Gaussian kernel on the features times an action-equality factor, summed over ``horizon`` steps.
 
-    ``k(i, t) = exp(-||o_i - o_t||^2 / (2 bandwidth^2)) * [a_i == a_t]`` when
-    ``||o_i - o_t|| <= cutoff * bandwidth``, else 0 (the action factor is
+    ``k(i, t) = exp(-||o_i - o_t||^2 / (2 h(t)^2)) * [a_i == a_t]`` when
+    ``||o_i - o_t|| <= cutoff * h(t)``, else 0 (the action factor is
     dropped when ``match_action=False``), and
 
         d(i, t) = sum_{j < J} decay^j k(i - j, t - j)
@@ -135,12 +135,19 @@ class RBFMetric(KernelMetric):
     history (the term at the start included), as the recurrence of the
     module docstring with its carry cut after ``horizon`` steps.
 
+    Reach.  The kernel's width at anchor time id ``u`` is ``h(u) = bandwidth
+    * min(1, 1000 / (u + 1)) ** shrink`` (:meth:`width`; ``shrink=0``: fixed).
+    A fixed reach holds a fixed *fraction* of a stationary stream, so its
+    candidates grow with the chain; ``shrink = 1 / n_features`` keeps their
+    expected number flat (the reach shrinks as the density grows), like a
+    nearest-neighbour rule, while staying a fixed function of ``(i, t)``.
+
     Units.  ``bandwidth`` is in the units of the encoded features.  On a
     ``Box`` env give the agent ``obs_scale="robust"`` (the ``kernel``
     preset does), so every feature is in robust standard deviations and one
     bandwidth means the same thing on every env; raw readings otherwise.
 
-    Empty neighbourhoods.  An instance farther than ``cutoff * bandwidth``
+    Empty neighbourhoods.  An instance farther than ``cutoff * h(t)``
     from every stored one (with its action) has no candidates: its scores
     are all 0 and the estimator's ``fallback`` values it (the ``kernel``
     preset's is optimistic, so new regions get explored).
@@ -148,7 +155,8 @@ class RBFMetric(KernelMetric):
     Parameters (invalid values raise ConfigError at construction):
     ``bandwidth`` > 0; ``decay`` in [0, 1); ``horizon`` int >= 1;
     ``cutoff`` > 0 (in bandwidths; ``exp(-cutoff^2 / 2)`` is the smallest
-    non-zero ``k``); ``match_action``, ``include_current`` bools.
+    non-zero ``k``); ``shrink`` in [0, 1]; ``match_action``,
+    ``include_current`` bools.
     """
 
     #: index tuning (not parameters: they change the cost, never the scores)
