@@ -167,8 +167,10 @@ class RBFMetric(KernelMetric):
     #: instances before the bandwidth starts to shrink
     SHRINK_FROM = 1000.0
 
-    def __init__(self, bandwidth: float = 0.5, decay: float = 0.5, horizon: int = 4, cutoff: float = 3.0,
-                 shrink: float = 0.0, match_action: bool = True, include_current: bool = True):
+    # Defaults chosen on CartPole-v1 seeds 100-101 (docs/results/continuous): horizon 1 (a Markov
+    # env needs no history; raise it for aliased ones), reach 0.75 robust sd shrinking as t^-1/4.
+    def __init__(self, bandwidth: float = 0.25, decay: float = 0.5, horizon: int = 1, cutoff: float = 3.0,
+                 shrink: float = 0.25, match_action: bool = True, include_current: bool = True):
         self.bandwidth = bandwidth
         self.shrink = shrink
         self.decay = decay
