@@ -67,17 +67,17 @@ def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, str
     for item in stream[:n]:
         _feed(chain, encoder, item)
         metric.sparse_scores(chain)  # the agent calls it after every append
-    start = time.perf_counter()
+    start = time.process_time()
     for item in stream[n : n + steps]:
         _feed(chain, encoder, item)
         metric.sparse_scores(chain)
-    fast = (time.perf_counter() - start) / steps
+    fast = (time.process_time() - start) / steps
     reference = metric_factory()
-    start = time.perf_counter()
+    start = time.process_time()
     for item in stream[n + steps : n + steps + ref_steps]:
         _feed(chain, encoder, item)
         reference.reference_scores(chain)
-    return fast, (time.perf_counter() - start) / ref_steps
+    return fast, (time.process_time() - start) / ref_steps
 
 
 def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
@@ -90,19 +90,19 @@ def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
             table.write(key, float(rng.normal()), i)
         table.knn(keys[0], k)  # builds the tree, as the running agent has
     probes = keys[n : n + steps]
-    start = time.perf_counter()
+    start = time.process_time()
     for j, key in enumerate(probes):
         for table in tables:
             rows, _ = table.knn(key, k)
             table.values[rows].mean()
         tables[j % 2].write(key, 1.0, n + j)
-    fast = (time.perf_counter() - start) / steps
-    start = time.perf_counter()
+    fast = (time.process_time() - start) / steps
+    start = time.process_time()
     for key in probes[:ref_steps]:
         for table in tables:
             sq = ((table.keys[: table.size] - key) ** 2).sum(axis=1)
             table.values[np.argpartition(sq, k)[:k]].mean()
-    return fast, (time.perf_counter() - start) / ref_steps
+    return fast, (time.process_time() - start) / ref_steps
 
 
 def main() -> None:

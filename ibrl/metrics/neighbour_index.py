@@ -119,16 +119,19 @@ class RadiusIndex:
             if rows.shape[0]:
                 rows.sort()
                 ids = self._block_ids[rows]
-                keep = ids >= lo
-                rows, ids = rows[keep], ids[keep]
+                if ids[0] < lo:  # evicted since the build
+                    keep = ids >= lo
+                    rows, ids = rows[keep], ids[keep]
                 sq = sq_dist(self._block_pts[rows], x)
-                near = sq <= r2
-                parts_ids.append(ids[near])
-                parts_sq.append(sq[near])
+                if sq.shape[0] and sq.max() > r2:  # the tree's radius is padded: keep exactly <= r2
+                    near = sq <= r2
+                    ids, sq = ids[near], sq[near]
+                parts_ids.append(ids)
+                parts_sq.append(sq)
         if hi > start:
             ids = np.arange(start, hi, dtype=np.int64)
             sq = sq_dist(read(ids), x)
-            near = sq <= r2
+            near = np.flatnonzero(sq <= r2)
             parts_ids.append(ids[near])
             parts_sq.append(sq[near])
         if not parts_ids:
