@@ -72,14 +72,14 @@ def tree_knn(tree, x: np.ndarray, k: int, backend: str) -> tuple[np.ndarray, np.
 class RadiusIndex:
     """Exact fixed-radius queries over ids ``[lo, hi)`` of a growing point set (see the module docstring).
 
+    Each :meth:`query` gets ``read(ids) -> (len(ids), d)`` float64 points
+    (called only for ids in its ``[lo, hi)``), so the index holds no
+    callback and pickles with its owner.
+
     Parameters
     ----------
     backend, min_tail, tail_factor:
         Tree backend and rebuild rule.
-
-    Each :meth:`query` gets ``read(ids) -> (len(ids), d)`` float64 points
-    (called only for ids in its ``[lo, hi)``), so the index holds no
-    callback and pickles with its owner.
     """
 
     def __init__(self, backend: str = "scipy", min_tail: int = 64, tail_factor: float = 4.0):
