@@ -2,7 +2,7 @@
 
 ``make_agent(name, observation_space, action_space, seed=None, **params)``
 builds one by registry name (``nsm``, ``wnnm``, ``kernel``, ``tabular_q``,
-``window_q``, ``random``, ``pose_q`` -- a privileged oracle keyed on the
+``window_q``, ``random``, ``mfec``, ``pose_q`` -- a privileged oracle keyed on the
 env's true state --, or a plugin's).
 """
 
@@ -12,6 +12,7 @@ from ibrl.agents.baselines import BehaviourAgent, RandomAgent, TabularQ, WindowQ
 from ibrl.agents.estimators import UniformMean, WeightedMean
 from ibrl.agents.exploration import NoveltyBonus, action_familiarity
 from ibrl.agents.instance import InstanceAgent
+from ibrl.agents.mfec import MFECAgent
 from ibrl.agents.policies import EpsilonGreedy, Softmax
 from ibrl.agents.pose_q import PoseQ
 from ibrl.agents.presets import kernel_agent, nsm_agent, wnnm_agent
@@ -28,6 +29,7 @@ AGENTS.register("tabular_q", TabularQ)
 AGENTS.register("window_q", WindowQ)
 AGENTS.register("random", RandomAgent)
 AGENTS.register("pose_q", PoseQ)
+AGENTS.register("mfec", MFECAgent)
 
 
 def make_agent(name: str, observation_space, action_space, seed: int | None = None, **params):
@@ -38,6 +40,6 @@ def make_agent(name: str, observation_space, action_space, seed: int | None = No
 __all__ = [
     "InstanceAgent", "TopKSelector", "top_k", "WeightedMean", "UniformMean", "WNNMUpdate", "NSMUpdate",
     "QUpdate", "UpdateRuleBase", "WNNMReplayUpdate", "WNNMLambdaUpdate", "EpsilonGreedy", "Softmax",
-    "NoveltyBonus", "action_familiarity", "TabularQ", "WindowQ", "RandomAgent", "PoseQ", "BehaviourAgent",
+    "NoveltyBonus", "action_familiarity", "TabularQ", "WindowQ", "RandomAgent", "PoseQ", "BehaviourAgent", "MFECAgent",
     "nsm_agent", "wnnm_agent", "kernel_agent", "make_agent", "make_update", "AGENTS",
 ]

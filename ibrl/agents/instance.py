@@ -53,6 +53,14 @@ class InstanceAgent(BaseAgent):
         ``Q`` of an instance before its estimate is written.
     seed:
         Seeds the policy; same seed, same stream → same actions and values.
+    obs_bins, obs_bins_warmup:
+        Cut ``Box`` features into ``obs_bins`` levels (uniform over the
+        bounds, or quantiles of the first ``obs_bins_warmup`` observations),
+        so hard-match metrics can match them; see
+        :class:`ibrl.core.encoders.BinningEncoder`.  ``None``: raw features.
+    obs_scale:
+        ``"robust"`` or ``"bounds"``: put ``Box`` features in common units
+        for a kernel metric (:class:`ibrl.core.encoders.ScalingEncoder`).
     """
 
     def __init__(
@@ -67,6 +75,9 @@ class InstanceAgent(BaseAgent):
         capacity: int | None = None,
         initial_q: float = 0.0,
         seed: int | None = None,
+        obs_bins: int | None = None,
+        obs_bins_warmup: int | None = None,
+        obs_scale: str | None = None,
     ):
         self.observation_space = observation_space
         self.action_space = action_space
@@ -78,7 +89,10 @@ class InstanceAgent(BaseAgent):
         self.capacity = capacity
         self.initial_q = initial_q
         self.seed = seed
-        self._setup(observation_space, action_space, seed)
+        self.obs_bins = obs_bins
+        self.obs_bins_warmup = obs_bins_warmup
+        self.obs_scale = obs_scale
+        self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup, obs_scale)
         for name in ("metric", "selector", "estimator", "update", "policy"):
             part = getattr(self, name)
             if part is None:

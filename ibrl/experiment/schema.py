@@ -137,6 +137,7 @@ BUILTIN_PARTS: dict[str, dict[str, Any]] = {
         # PRIVILEGED oracle: tabular Q on the env's info["true_state"] (not a partial-observability learner)
         "pose_q": "ibrl.agents.PoseQ",
         "random": "ibrl.agents.RandomAgent",
+        "mfec": "ibrl.agents.MFECAgent",
         # a hand-coded agent: a behaviour drives the actions, fallback_action when it abstains
         "behaviour": Part("ibrl.agents.BehaviourAgent", behaviour=Part("ibrl.envs.khepera.Phototaxis")),
     },
@@ -344,8 +345,9 @@ def preset_yaml(name: str) -> str:
         *([f"  - override /policy: {preset.policy}"] if preset.policy != "epsilon_greedy" else []),
         "  - _self_",
         "agent:",
+        *[f"  {k}: {v}" for k, v in preset.agent.items()],
         f"  selector: {flow(preset.selector)}",
-        f"  estimator: {{_target_: ibrl.agents.{preset.estimator}}}",
+        f"  estimator: {flow({'_target_': f'ibrl.agents.{preset.estimator}', **preset.estimator_params})}",
     ]
     return "\n".join(lines) + "\n"
 
