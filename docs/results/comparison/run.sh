@@ -45,7 +45,7 @@ settings() {  # per-problem experiment and evaluation settings
     shuttle) echo "$pomdp train.eval_interval=500 train.eval_episodes=3 eval.episodes=20 eval.max_steps=100" ;;
     # the Khepera room: the paper's experiment as it is (10,000 steps, reflex arbiter, 3 greedy
     # episodes of 100 steps from the fixed starts every 1,000 steps)
-    khepera) echo "experiment=khepera_paper" ;;
+    khepera) echo "experiment=khepera_paper env.room=shadow" ;;  # the rows were measured in this room (then the default)
     # highway-env (~60 steps/s): 2,000 training steps with the brake reflex, 10 greedy episodes
     # of up to 30 decisions at the end (3 every 500 steps); ~45 s a run
     highway) echo "experiment=default arbiter=highway_reflex train.steps=2000 train.eval_interval=500 train.eval_episodes=3 eval.episodes=10" ;;
