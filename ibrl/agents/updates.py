@@ -70,27 +70,34 @@ class WNNMUpdate(UpdateRuleBase):
         if self.weights not in ("max", "sum", "raw"):
             raise ConfigError(f"wnnm update: weights must be 'max', 'sum' or 'raw', got {self.weights!r}")
 
+    def spreading_coefficient(self, d: np.ndarray) -> float:
+        """The factor ``c`` with ``α ŵ_i = c · d_i`` for the neighbours' scores ``d`` (non-empty, > 0).
+
+        ``α / max d`` (``weights="max"``), ``α / sum d`` (``"sum"``) or ``α``
+        (``"raw"``, which warns once when ``α · max d > 1`` overshoots).
+        """
+        listed = d.tolist()  # K is small: Python reductions beat numpy calls
+        if self.weights == "max":
+            return self.alpha / max(listed)
+        if self.weights == "sum":
+            return self.alpha / sum(listed)
+        top = max(listed)
+        if self.alpha * top > 1.0 and not getattr(self, "_warned", False):
+            self._warned = True
+            warnings.warn(
+                f"wnnm update with weights='raw': alpha * d = {self.alpha * top:.3g} > 1 overshoots the "
+                "target (raw scores grow with the match length); consider weights='max'",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return self.alpha
+
     def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
         ids = previous.ids[action]
         if ids.shape[0] == 0:
             return
         d = previous.scores[action]
-        listed = d.tolist()  # K is small: Python reductions beat numpy calls
-        if self.weights == "max":
-            coef = self.alpha / max(listed)
-        elif self.weights == "sum":
-            coef = self.alpha / sum(listed)
-        else:
-            coef = self.alpha
-            top = max(listed)
-            if self.alpha * top > 1.0 and not getattr(self, "_warned", False):
-                self._warned = True
-                warnings.warn(
-                    f"wnnm update with weights='raw': alpha * d = {self.alpha * top:.3g} > 1 overshoots the "
-                    "target (raw scores grow with the match length); consider weights='max'",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
+        coef = self.spreading_coefficient(d)
         target = reward if terminal else reward + self.gamma * max(q_now.tolist())
         slots = chain.slot_of(ids)
         column = chain.q_buf[:, action]  # a view: 1-D gathers are much cheaper than 2-D fancy indexing

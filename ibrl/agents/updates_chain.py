@@ -208,17 +208,6 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
         """Number of instance-action pairs currently holding a trace (repeats across steps counted)."""
         return sum(ids.shape[0] for ids, _, _ in getattr(self, "_segments", ()))
 
-    def _spread(self, d: np.ndarray) -> np.ndarray:
-        """``α ŵ`` for the scores ``d``, computed exactly as :meth:`WNNMUpdate.update` does."""
-        listed = d.tolist()
-        if self.weights == "max":
-            coef = self.alpha / max(listed)
-        elif self.weights == "sum":
-            coef = self.alpha / sum(listed)
-        else:
-            coef = self.alpha
-        return d * coef
-
     def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
         if not self._is_new_step(chain):
             super().update(chain, previous, action, reward, q_now, terminal)
@@ -258,7 +247,7 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
         if terminal:
             self._segments = []
         elif ids.shape[0]:
-            self._segments.append((ids, int(action), self._spread(d)))
+            self._segments.append((ids, int(action), d * self.spreading_coefficient(d)))
 
     def end_episode(self, chain) -> None:
         """Clear the traces: no credit crosses an episode boundary."""
