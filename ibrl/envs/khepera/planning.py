@@ -1,12 +1,18 @@
-"""Shortest action sequences through a layout (noise-free), to check a room is solvable.
+"""Oracle references for a room: shortest action sequences and the gamma-optimal policy (noise-free).
 
-A breadth-first search over the poses a robot can reach from a start with
-the env's three actions: positions on the start's 27.5 mm lattice, four
-orientations.  A forward step is allowed when the swept disc keeps at least
-``margin`` mm from every wall and box (exact for axis-aligned sweeps and
-boxes).  Used by the tests to prove the default layout's starts reach the
-lamp in well under 100 actions; the experiment layer can use it as the
-optimal path length.
+:func:`shortest_actions` is a breadth-first search over the poses a robot
+can reach from a start with the env's three actions (positions on the
+start's 27.5 mm lattice, four orientations), with a geometric test for a
+forward step: the swept disc keeps at least ``margin`` mm from every wall and
+box (exact for axis-aligned sweeps and boxes).
+
+:func:`plan` is the gamma-optimal reference the results report beside the
+learners (``ibrl-plan``): :func:`build_pose_graph` steps the *real* env from
+every reachable pose, through the run's arbiter, so the reward each action
+earns is the learner's own (the reflex penalty included);
+:func:`value_iteration` solves the optimal action values on that
+deterministic graph; :func:`greedy_path` follows them from each start.
+Both know the robot's pose: they are oracles, not learners.
 """
 
 from __future__ import annotations
