@@ -41,18 +41,24 @@ class CueCorridor(gym.Env):
         return np.array([1, 0]), float(correct), True, False, {"cue": self._cue}
 
 
-def run_episodes(agent, env, n_episodes: int, seed: int = 0) -> list[float]:
-    """Run ``n_episodes`` with ``agent`` on ``env``; returns the episode returns."""
+def run_episodes(agent, env, n_episodes: int, seed: int = 0, actions: list | None = None) -> list[float]:
+    """Run ``n_episodes`` with ``agent`` on ``env`` (reset with ``seed + episode``); returns the episode returns.
+
+    ``info`` goes to the agent at every step, as the run loop passes it; the
+    actions played are appended to ``actions`` when a list is given.
+    """
     returns = []
     for episode in range(n_episodes):
         obs, info = env.reset(seed=seed + episode)
         action = agent.begin_episode(obs, info)
         total, done = 0.0, False
         while not done:
+            if actions is not None:
+                actions.append(action)
             obs, reward, terminated, truncated, info = env.step(action)
             total += reward
             done = terminated or truncated
-            action = agent.step(obs, reward, terminated, truncated)
+            action = agent.step(obs, reward, terminated, truncated, info=info)
         returns.append(total)
     return returns
 

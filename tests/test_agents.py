@@ -47,15 +47,7 @@ def test_same_seed_same_actions_and_values(name):
         env = CueCorridor()
         agent = make_agent(name, env.observation_space, env.action_space, seed=seed)
         actions = []
-        for ep in range(60):
-            obs, info = env.reset(seed=ep)
-            a = agent.begin_episode(obs, info)
-            done = False
-            while not done:
-                actions.append(a)
-                obs, r, term, trunc, info = env.step(a)
-                done = term or trunc
-                a = agent.step(obs, r, term, trunc)
+        run_episodes(agent, env, 60, actions=actions)
         values = agent.chain.q() if hasattr(agent, "chain") else np.array([v for _, v in sorted(getattr(agent, "table", {}).items())])
         return actions, values
 

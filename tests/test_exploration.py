@@ -15,6 +15,7 @@ from ibrl.agents import EpsilonGreedy, InstanceAgent, NoveltyBonus, Softmax, Top
 from ibrl.core import ConfigError, InstanceChain, Neighbourhood, PolicyContext
 from ibrl.metrics import WNNMMetric
 from tests.test_app_cli import QUIET, ibrl
+from tests.helpers import run_episodes
 
 
 def small_chain():
@@ -95,15 +96,7 @@ def novelty_run(policy, seed=4, episodes=40, env_id="ibrl/CheeseMaze-v0"):
     agent = InstanceAgent(env.observation_space, env.action_space, base.metric, base.selector, base.estimator,
                           base.update, policy, seed=seed)
     actions = []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=ep)
-        a = agent.begin_episode(obs, info)
-        done = False
-        while not done:
-            actions.append(a)
-            obs, r, term, trunc, info = env.step(a)
-            done = term or trunc
-            a = agent.step(obs, r, term, trunc)
+    run_episodes(agent, env, episodes, actions=actions)
     return actions, agent.chain.q()
 
 

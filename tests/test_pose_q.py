@@ -12,7 +12,7 @@ from ibrl.agents import AGENTS, PoseQ, WindowQ, make_agent
 from ibrl.core.errors import ObservationError
 from ibrl.envs.pomdp import POMDPEnv
 from ibrl.experiment.loop import run
-from tests.helpers import CueCorridor
+from tests.helpers import CueCorridor, run_episodes
 
 
 class TrueCueCorridor(CueCorridor):
@@ -27,19 +27,6 @@ class TrueCueCorridor(CueCorridor):
         return obs, r, term, trunc, {**info, "true_state": (1, self._cue)}
 
 
-def play(agent, env, episodes, seed=0, with_info=True):
-    returns = []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=seed + ep)
-        a = agent.begin_episode(obs, info)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, info = env.step(a)
-            total += r
-            done = term or trunc
-            a = agent.step(obs, r, term, trunc, info=info) if with_info else agent.step(obs, r, term, trunc)
-        returns.append(total)
-    return returns
 
 
 def test_registered_and_a_window_q():
@@ -52,16 +39,16 @@ def test_registered_and_a_window_q():
 def test_same_observation_different_true_states_get_different_values():
     env = TrueCueCorridor()
     agent = make_agent("pose_q", env.observation_space, env.action_space, seed=0, alpha=0.5)
-    play(agent, env, 200)
+    run_episodes(agent, env, 200)
     # the junction looks the same whatever the cue; pose_q keys on the cue through info
     left, right = agent.table[(1, 1)], agent.table[(1, 2)]
     assert left[0] > 0.9 and left[1] < 0.1 and right[1] > 0.9 and right[0] < 0.1
     greedy = agent.frozen_copy()
-    assert play(greedy, env, 50, seed=1000) == [1.0] * 50
+    assert run_episodes(greedy, env, 50, seed=1000) == [1.0] * 50
     # the memoryless learner on the same observations cannot do it
     tabular = make_agent("tabular_q", env.observation_space, env.action_space, seed=0, alpha=0.5)
-    play(tabular, env, 200, with_info=False)
-    assert np.mean(play(tabular.frozen_copy(), env, 50, seed=1000, with_info=False)) < 0.7
+    run_episodes(tabular, env, 200)
+    assert np.mean(run_episodes(tabular.frozen_copy(), env, 50, seed=1000)) < 0.7
 
 
 def test_never_reads_the_observation_for_its_key():

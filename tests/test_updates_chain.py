@@ -258,15 +258,7 @@ def agent_run(update, env_id="ibrl/CheeseMaze-v0", episodes=60, seed=3):
         agent = InstanceAgent(env.observation_space, env.action_space, agent.metric, agent.selector,
                               agent.estimator, update, agent.policy, seed=seed)
     actions = []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=ep)
-        a = agent.begin_episode(obs, info)
-        done = False
-        while not done:
-            actions.append(a)
-            obs, r, term, trunc, info = env.step(a)
-            done = term or trunc
-            a = agent.step(obs, r, term, trunc)
+    run_episodes(agent, env, episodes, actions=actions)
     return agent, actions
 
 
