@@ -17,6 +17,7 @@ from ibrl.agents import make_agent
 from ibrl.agents.selectors import TopKSelector
 from ibrl.core import InstanceChain, mark_global_features
 from ibrl.metrics import NSMMetric, WNNMMetric
+from tests.helpers import feed
 
 # ----------------------------------------------------------------- streams
 
@@ -49,14 +50,6 @@ def streams(draw):
         else:
             items.append((int(rng.integers(0, n_actions)), feats, float(rng.integers(0, 2))))
     return n_features, n_actions, items
-
-
-def _feed(chain, item):
-    action, feats, reward = item
-    if action is None:
-        chain.begin_episode(feats)
-    else:
-        chain.append(action, feats, reward)
 
 
 def _rule_top_k(chain, dense, k, pool):
@@ -114,7 +107,7 @@ def test_top_k_equals_reference_top_k(name, pool, stream, k):
     fast, dense = _fit(METRICS[name], n_features), _fit(METRICS[name], n_features)
     selector = TopKSelector(k=k, pool=pool)
     for step, item in enumerate(items):
-        _feed(chain, item)
+        feed(chain, item)
         got = fast.top_k(chain, k, pool)
         uniform = dense.uniform_weight(chain) is not None
         if not uniform:  # wnnm with local features that count: the shortcut declines, always
@@ -142,7 +135,7 @@ def test_top_k_scores_are_the_dense_paths_float_sums(stream, k, base, pool):
     fast.top_k_after_candidates = 0
     selector = TopKSelector(k=k, pool=pool)
     for item in items:
-        _feed(chain, item)
+        feed(chain, item)
         assert _as_lists(fast.top_k(chain, k, pool)) == _as_lists(selector.select(chain, *dense.sparse_scores(chain)))
 
 
@@ -155,7 +148,7 @@ def test_top_k_called_once_catches_up(stream, k):
     every = NSMMetric()
     every.top_k_after_candidates = 0
     for item in items:
-        _feed(chain, item)
+        feed(chain, item)
         every.top_k(chain, k, "per_action")
     late = NSMMetric()
     late.top_k_after_candidates = 0
@@ -170,8 +163,8 @@ def test_top_k_declines_where_it_cannot_be_exact():
     items = [(None, np.array([0, 1]), 0.0)] + [(a % 2, np.array([a % 3 % 2, 1]), 0.0) for a in range(30)]
     capped, plain = _chain(2, 2, capacity=8), _chain(2, 2)
     for item in items:
-        _feed(capped, item)
-        _feed(plain, item)
+        feed(capped, item)
+        feed(plain, item)
 
     def eager(metric):
         metric.top_k_after_candidates = 0
