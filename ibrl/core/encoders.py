@@ -202,6 +202,19 @@ class Encoder:
                     return flat if offset is None else flat - offset
         return self._flatten(obs).astype(self.dtype, copy=False)
 
+    def _box_features(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(columns, low, high)`` of the ``Box`` features in the flat vector: int64 column indices, float bounds."""
+        cols, lows, highs, offset = [], [], [], 0
+        for _, part in self._parts:
+            if part.kind == "box":
+                cols.extend(range(offset, offset + part.size))
+                lows.append(part.low)
+                highs.append(part.high)
+            offset += part.size
+        low = np.concatenate(lows) if lows else np.empty(0)
+        high = np.concatenate(highs) if highs else np.empty(0)
+        return np.asarray(cols, dtype=np.int64), low, high
+
     def _flatten(self, obs: Any) -> np.ndarray:
         """The validated parts of ``obs`` concatenated (codes for discrete parts, floats for ``Box`` parts)."""
         if len(self._parts) == 1:
@@ -290,13 +303,7 @@ class BinningEncoder(Encoder):
     def __init__(self, space: Any, bins: int | Sequence[int], warmup: int | None = None,
                  global_features: Sequence[int] | None = None):
         super().__init__(space, global_features)
-        box_cols, lows, highs, offset = [], [], [], 0
-        for _, part in self._parts:
-            if part.kind == "box":
-                box_cols.extend(range(offset, offset + part.size))
-                lows.append(part.low)
-                highs.append(part.high)
-            offset += part.size
+        box_cols, low, high = self._box_features()
         n_box = len(box_cols)
         per = [bins] * n_box if isinstance(bins, (int, np.integer)) and not isinstance(bins, bool) else list(bins)
         if len(per) != n_box or any(isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 2 for b in per):
@@ -305,16 +312,14 @@ class BinningEncoder(Encoder):
             raise ConfigError(f"obs_bins_warmup must be None or an int >= 0, got {warmup!r}")
         self.bins = tuple(int(b) for b in per)
         self.warmup = warmup
-        low = np.concatenate(lows) if lows else np.empty(0)
-        high = np.concatenate(highs) if highs else np.empty(0)
         finite = np.isfinite(low) & np.isfinite(high)
         if warmup == 0 and not finite.all():
-            bad = [box_cols[j] for j in np.flatnonzero(~finite)]
+            bad = box_cols[~finite].tolist()
             raise ConfigError(
                 f"obs_bins: features {bad} of {space} have an infinite bound, so uniform bins are undefined; "
                 "give obs_bins_warmup=N (quantiles of the first N observations) or leave it unset (None)"
             )
-        self._box_cols = np.asarray(box_cols, dtype=np.int64)
+        self._box_cols = box_cols
         #: per Box feature: interior edges (bins - 1 of them), or None while it warms up
         self._edges: list[np.ndarray | None] = []
         self._pending = []
@@ -389,25 +394,16 @@ class ScalingEncoder(Encoder):
         if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 1:
             raise ConfigError(f"obs_scale warm-up must be an int >= 1, got {warmup!r}")
         self.mode, self.warmup = mode, int(warmup)
-        cols, lows, highs, offset = [], [], [], 0
-        for _, part in self._parts:
-            if part.kind == "box":
-                cols.extend(range(offset, offset + part.size))
-                lows.append(part.low)
-                highs.append(part.high)
-            offset += part.size
-        self._box_cols = np.asarray(cols, dtype=np.int64)
-        low = np.concatenate(lows) if lows else np.empty(0)
-        high = np.concatenate(highs) if highs else np.empty(0)
+        self._box_cols, low, high = self._box_features()
         self._fixed = mode == "bounds"
         if self._fixed:
             if not (np.isfinite(low).all() and np.isfinite(high).all()):
                 raise ConfigError(f"obs_scale='bounds': {space} has an infinite bound; use obs_scale='robust'")
             self.center, self.scale = low, np.where(high > low, high - low, 1.0)
         else:
-            self.center, self.scale = np.zeros(len(cols)), np.ones(len(cols))
+            self.center, self.scale = np.zeros(len(self._box_cols)), np.ones(len(self._box_cols))
             self._sample: list[np.ndarray] = []
-            self._sum, self._sum_sq = np.zeros(len(cols)), np.zeros(len(cols))
+            self._sum, self._sum_sq = np.zeros(len(self._box_cols)), np.zeros(len(self._box_cols))
 
     @property
     def warming_up(self) -> bool:
