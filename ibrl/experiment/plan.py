@@ -84,9 +84,13 @@ def _plan(args, overrides: list[str]) -> int:
         raise ConfigError(f"ibrl-plan plans in a Khepera room; env {cfg.env.get('id')!r} has no layout")
     arbiter = build_arbiter(cfg.arbiter)
     penalty = arbiter.reflex_penalty
-    gamma = args.gamma if args.gamma is not None else float(OmegaConf.select(cfg, "update.gamma", default=0.9) or 0.9)
-    steps = args.steps if args.steps is not None else int(OmegaConf.select(cfg, "eval.max_steps", default=None) or 100)
-    radius = float(OmegaConf.select(cfg, "eval.figures.reach_radius_mm", default=None) or REACH_RADIUS_MM)
+    def setting(key, fallback):  # the config's value, or the fallback when the key is missing or null
+        value = OmegaConf.select(cfg, key, default=None)
+        return fallback if value is None else value
+
+    gamma = args.gamma if args.gamma is not None else float(setting("update.gamma", 0.9))
+    steps = args.steps if args.steps is not None else int(setting("eval.max_steps", 100))
+    radius = float(setting("eval.figures.reach_radius_mm", REACH_RADIUS_MM))
     graph, _, paths = plan(env, arbiter, gamma, steps)
     room = OmegaConf.select(cfg, "env.room", default="?")
     figures = {"room": room, "gamma": gamma, "reflex_penalty": penalty, "steps": steps, "poses": len(graph.poses),
