@@ -96,14 +96,16 @@ def aggregate_neighbourhood(per_episode: Iterable[Sequence[Mapping[str, Any]]]) 
     }
 
 
-def dance_turns(actions: Sequence[int], left: int, right: int) -> int:
-    """Left-right-left and right-left-right reversals in an action sequence (the seed paper's "dance")."""
+def dance_turn_steps(actions: Sequence[int], left: int, right: int) -> list[int]:
+    """The steps ``k`` at which ``actions[k:k+3]`` is left-right-left or right-left-right (the seed paper's "dance")."""
     a = list(actions)
-    return sum(
-        1
-        for i in range(len(a) - 2)
-        if (a[i], a[i + 1], a[i + 2]) in ((left, right, left), (right, left, right))
-    )
+    reversals = ((left, right, left), (right, left, right))
+    return [k for k in range(len(a) - 2) if (a[k], a[k + 1], a[k + 2]) in reversals]
+
+
+def dance_turns(actions: Sequence[int], left: int, right: int) -> int:
+    """How many left-right-left and right-left-right reversals an action sequence holds (:func:`dance_turn_steps`)."""
+    return len(dance_turn_steps(actions, left, right))
 
 
 @runtime_checkable

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ibrl.core.errors import ConfigError
-from ibrl.core.evaluation import EvalEpisode, dance_turns
+from ibrl.core.evaluation import EvalEpisode, dance_turn_steps, dance_turns
 from ibrl.envs.khepera.env import TURN_LEFT, TURN_RIGHT
 
 #: A start "reaches" the light when its final distance is within this radius (mm).
@@ -91,10 +91,6 @@ def _dance_turns_at(ep: EvalEpisode, position: Sequence[float], tolerance_mm: fl
     A reversal is the actions ``k, k+1, k+2``; turns do not move the robot,
     so it is made where the robot stands after action ``k`` (``infos[k+1]``).
     """
-    a, x, y = ep.actions, float(position[0]), float(position[1])
-    count = 0
-    for k in range(len(a) - 2):
-        if (a[k], a[k + 1], a[k + 2]) in ((TURN_LEFT, TURN_RIGHT, TURN_LEFT), (TURN_RIGHT, TURN_LEFT, TURN_RIGHT)):
-            px, py = ep.infos[k + 1]["position"]
-            count += math.hypot(px - x, py - y) <= tolerance_mm
-    return count
+    x, y = float(position[0]), float(position[1])
+    return sum(1 for k in dance_turn_steps(ep.actions, TURN_LEFT, TURN_RIGHT)
+               if math.hypot(ep.infos[k + 1]["position"][0] - x, ep.infos[k + 1]["position"][1] - y) <= tolerance_mm)
