@@ -11,6 +11,21 @@ Examples::
 
 The configs ship inside the package (``ibrl.conf``), so the command works
 from any directory after a plain ``pip install``.
+
+Errors: a mistyped key or a value of the wrong type fails at composition,
+before anything runs (Hydra's message).  Any other error that stems from
+the input (an :class:`~ibrl.core.errors.IbrlError`: a bad value, a missing
+or incompatible resume folder, an env that cannot be built) ends the
+command with status 1 and one line on stderr, ``ibrl: error: <Class>:
+<message>`` (no traceback unless ``HYDRA_FULL_ERROR=1``); a new run's
+folder records it in ``status.json`` (``failed``) and ``ibrl.log``, while a
+resume that is refused leaves the run folder as it was.  In a multirun
+every job runs; the sweep then ends with status 1 and Hydra's line naming
+the first failed job's overrides, still without a traceback.
+
+``resume=<run folder>`` continues that run in its own folder: Hydra's output
+folder for the invocation is the run folder itself (no new dated folder,
+no new ``.hydra`` record), and the log is appended to its ``ibrl.log``.
 """
 
 from __future__ import annotations
@@ -19,13 +34,18 @@ import logging
 import sys
 from pathlib import Path
 
+import os
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import CompactHydraException, HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from ibrl.core.errors import ConfigError
+from ibrl.core.errors import ChainFormatError, ConfigError, IbrlError
 from ibrl.experiment import checkpoint as ckpt
+from ibrl.experiment.errors import full_error_wanted, one_line, report_user_error
 from ibrl.experiment.run import Run
 from ibrl.experiment.plugins import register_plugin_nodes
 from ibrl.experiment.schema import Config, register_configs
@@ -34,6 +54,13 @@ log = logging.getLogger("ibrl")
 
 #: On resume, only these keys may be changed on the command line (they do not alter what was learned).
 RESUMABLE_PREFIXES = ("train.", "output.", "hydra.")
+
+#: ``resume=`` points Hydra's run folder here (read through ``${oc.env:...}``, so any path needs no quoting).
+RESUME_DIR_VAR = "IBRL_RESUME_DIR"
+
+
+class UserInputFailure(CompactHydraException):
+    """A job of a multirun failed on its input: Hydra reports it as its message alone, without a traceback."""
 
 
 def register() -> None:
@@ -53,6 +80,56 @@ def register() -> None:
     register_configs()
     register_plugin_nodes()
     Plugins.instance().register(IbrlGeneratedConfigs)
+
+
+def resume_folder(resume: str) -> Path:
+    """The run folder ``resume=`` names, resolved.
+
+    Raises
+    ------
+    ConfigError
+        If there is no such folder.
+    ChainFormatError
+        If the folder holds no checkpoint (not a run folder, or a run with
+        ``output.checkpoint=false``).
+    """
+    run_dir = Path(str(resume)).expanduser().resolve()
+    if not run_dir.is_dir():
+        raise ConfigError(f"resume={resume}: no such run folder ({run_dir})")
+    if not (run_dir / ckpt.FILENAME).exists():
+        raise ChainFormatError(f"resume={resume}: {run_dir / ckpt.FILENAME}: no such file (not an ibrl run folder, "
+                               "or a run with output.checkpoint=false)")
+    return run_dir
+
+
+def resume_overrides(argv: list[str]) -> list[str]:
+    """The Hydra overrides that make ``ibrl <argv>`` with ``resume=<folder>`` write into that folder.
+
+    ``[]`` unless ``argv`` runs a single job with a ``resume=`` value (not
+    for ``-m``, ``--cfg``, ``--help``, ...).  Otherwise the folder is
+    checked (:func:`resume_folder`) before Hydra creates anything, its
+    path goes into ``$IBRL_RESUME_DIR``, and the overrides set
+    ``hydra.run.dir`` to it and ``hydra.output_subdir=null`` (the run's
+    ``.hydra`` record stays the one of its first invocation); a
+    ``hydra.run.dir``/``hydra.output_subdir`` given on the command line wins.
+    """
+    from hydra._internal.utils import get_args_parser
+
+    try:
+        args = get_args_parser().parse_args(argv)
+        parsed = OverridesParser.create().parse_overrides(args.overrides)
+    except (SystemExit, HydraException):  # Hydra reports a malformed command line itself
+        return []
+    if args.multirun or args.cfg or args.help or args.hydra_help or args.info or args.shell_completion \
+            or args.experimental_rerun:
+        return []
+    resume = next((o for o in parsed if o.key_or_group == "resume" and o.package is None), None)
+    if resume is None or resume.is_sweep_override() or resume.value() in (None, "", "null"):
+        return []
+    os.environ[RESUME_DIR_VAR] = str(resume_folder(str(resume.value())))
+    given = {o.key_or_group for o in parsed}
+    extra = {"hydra.run.dir": f"${{oc.env:{RESUME_DIR_VAR}}}", "hydra.output_subdir": "null"}
+    return [f"{key}={value}" for key, value in extra.items() if key not in given]
 
 
 def resume_config(run_dir: Path, payload_config: dict, overrides: list[str]) -> DictConfig:
@@ -80,7 +157,7 @@ def resume_config(run_dir: Path, payload_config: dict, overrides: list[str]) -> 
 def execute(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) -> dict | None:
     """Run ``cfg`` into ``out_dir``, or continue ``cfg.resume`` in its own directory."""
     if cfg.resume:
-        run_dir = Path(cfg.resume).expanduser().resolve()
+        run_dir = resume_folder(cfg.resume)
         path = run_dir / ckpt.FILENAME
         payload, meta = ckpt.load_checkpoint(path)
         run_cfg = resume_config(run_dir, payload["config"], overrides or [])
@@ -91,30 +168,70 @@ def execute(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) 
         if state.step >= int(run_cfg.train.steps) and (run_dir / "metrics.json").exists():
             log.info("%s already finished %d steps; nothing to do (extend with train.steps=N)", run_dir, state.step)
             return None
-        # Hydra logs into this invocation's own output dir; the resumed run's log belongs with the run.
-        handler = logging.FileHandler(run_dir / "ibrl.log", mode="a", encoding="utf-8")
-        handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
-        logging.getLogger().addHandler(handler)
+        # The resumed run's log belongs with the run: the command already logs there (Hydra's run
+        # folder is the run's own); called from Python with another out_dir, add a handler for it.
+        handler = None
+        if not _logs_to(run_dir / "ibrl.log"):
+            handler = logging.FileHandler(run_dir / "ibrl.log", mode="a", encoding="utf-8")
+            handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+            logging.getLogger().addHandler(handler)
         try:
             log.info("resuming %s from step %d (written by ibrl %s)", run_dir, meta.get("step"), meta.get("ibrl_version"))
             return Run(run_cfg, run_dir, checkpoint=payload).execute()
         finally:
-            logging.getLogger().removeHandler(handler)
-            handler.close()
-    return Run(cfg, out_dir).execute()
+            if handler is not None:
+                logging.getLogger().removeHandler(handler)
+                handler.close()
+    try:
+        return Run(cfg, out_dir).execute()
+    except IbrlError as exc:  # the run folder's log says why it failed (status.json says so already)
+        _log_to_files(logging.ERROR, f"run failed: {one_line(exc)}")
+        raise
+
+
+def _logs_to(path: Path) -> bool:
+    """Whether a handler of the root logger already writes to ``path``."""
+    target = os.path.abspath(path)
+    return any(isinstance(h, logging.FileHandler) and os.path.abspath(h.baseFilename) == target
+               for h in logging.getLogger().handlers)
+
+
+def _log_to_files(level: int, message: str) -> None:
+    """``message`` into the root logger's file handlers only: the console gets the error once, on stderr."""
+    record = log.makeRecord(log.name, level, __file__, 0, message, None, None)
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, logging.FileHandler) and record.levelno >= handler.level:
+            handler.handle(record)
 
 
 @hydra.main(version_base="1.3", config_path="pkg://ibrl.conf", config_name="config")
 def _hydra_main(cfg: DictConfig) -> float | None:
     hc = HydraConfig.get()
-    metrics = execute(cfg, Path(hc.runtime.output_dir), list(hc.overrides.task))
+    try:
+        metrics = execute(cfg, Path(hc.runtime.output_dir), list(hc.overrides.task))
+    except IbrlError as exc:
+        if full_error_wanted():
+            raise
+        if hc.mode == RunMode.MULTIRUN:  # the other jobs still run; Hydra reports this one at the end
+            raise UserInputFailure(one_line(exc)) from exc
+        raise SystemExit(report_user_error("ibrl", exc)) from None
     return None if metrics is None else metrics.get("eval_return_mean")
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point (see the module docstring for how errors are reported)."""
     register()
-    _hydra_main()
+    argv = list(sys.argv)
+    try:
+        sys.argv.extend(resume_overrides(argv[1:]))
+    except IbrlError as exc:
+        if full_error_wanted():
+            raise
+        raise SystemExit(report_user_error("ibrl", exc)) from None
+    try:
+        _hydra_main()
+    finally:
+        sys.argv[:] = argv
 
 
 if __name__ == "__main__":  # pragma: no cover

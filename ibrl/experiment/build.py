@@ -13,12 +13,32 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from hydra.utils import instantiate
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate as hydra_instantiate
 from omegaconf import DictConfig
 
 from ibrl.agents.baselines import BehaviourAgent  # noqa: F401  (its old import path)
 from ibrl.core.arbiter import Arbiter
-from ibrl.core.errors import ConfigError
+from ibrl.core.errors import ConfigError, IbrlError, UnknownNameError
+
+
+def instantiate(node: Any, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate``, but an :class:`IbrlError` raised by the target comes out as itself.
+
+    Hydra wraps whatever a target raises in an ``InstantiationException``
+    (a multi-line message quoting the error's repr); ibrl's own errors
+    already name the key or path at fault, so the command reports them as
+    they are.  Any other error keeps Hydra's wrapper.
+    """
+    try:
+        return hydra_instantiate(node, **kwargs)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        while isinstance(cause, InstantiationException):
+            cause = cause.__cause__
+        if isinstance(cause, IbrlError):
+            raise cause from None
+        raise
 
 
 def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gymnasium.Env:
@@ -33,13 +53,28 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
 
     Raises
     ------
+    UnknownNameError
+        If gymnasium has no env ``id`` (the message names ``env.id``).
     ConfigError
-        If ``max_episode_steps`` is not an integer >= 1.
+        If ``max_episode_steps`` is not an integer >= 1, or the env does
+        not take one of ``kwargs`` (a ``+env.<name>=`` override).
     """
     import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
-    spec = gymnasium.spec(id)
+    try:
+        spec = gymnasium.spec(id)
+    except gymnasium.error.Error as exc:
+        raise UnknownNameError(f"env.id={id}: {exc}") from None
+    try:
+        return _make(spec, max_episode_steps, kwargs)
+    except TypeError as exc:
+        if "unexpected keyword argument" not in str(exc):
+            raise
+        raise ConfigError(f"env.id={id}: {exc}") from None
+
+
+def _make(spec: Any, max_episode_steps: int | None, kwargs: dict) -> gymnasium.Env:
     if max_episode_steps is None:
         return gymnasium.make(spec, **kwargs)
     if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:

@@ -1,8 +1,26 @@
-"""The errors a run raises on its own (the env and config errors live in :mod:`ibrl.core.errors`)."""
+"""The errors a run raises on its own, and how the console scripts report the user's errors.
+
+The env and config errors live in :mod:`ibrl.core.errors`.  Every
+:class:`~ibrl.core.errors.IbrlError` stems from the user's input (a value,
+a path, a file); the console scripts (``ibrl``, ``ibrl-report``,
+``ibrl-plan``) print it as one line on stderr and exit with status 1
+(:func:`report_user_error`), with no traceback unless the environment sets
+``HYDRA_FULL_ERROR=1``.  Any other exception is a bug and keeps its
+traceback.
+"""
 
 from __future__ import annotations
 
+import os
+import sys
+from typing import Callable, TypeVar
+
 from ibrl.core.errors import IbrlError
+
+T = TypeVar("T")
+
+#: Set (to anything but ``0``/empty) to see the traceback of a user error too, as Hydra's own errors.
+FULL_ERROR_VAR = "HYDRA_FULL_ERROR"
 
 
 class RunError(IbrlError, RuntimeError):
@@ -16,3 +34,35 @@ class Interrupted(KeyboardInterrupt):
     it would on a plain Ctrl-C; the run's state at that boundary is
     consistent (the checkpoint written on the way out resumes it exactly).
     """
+
+
+def full_error_wanted() -> bool:
+    """Whether ``HYDRA_FULL_ERROR`` asks for tracebacks (Hydra's own convention: set and not ``0``)."""
+    return os.environ.get(FULL_ERROR_VAR, "") not in ("", "0")
+
+
+def one_line(exc: BaseException) -> str:
+    """``"<ErrorClass>: <message>"`` on a single line (a multi-line message is joined with ``" | "``)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return f"{type(exc).__name__}: {' | '.join(lines)}" if lines else type(exc).__name__
+
+
+def report_user_error(prog: str, exc: BaseException) -> int:
+    """Print ``"<prog>: error: <ErrorClass>: <message>"`` on stderr as one line; returns the exit status 1."""
+    sys.stderr.write(f"{prog}: error: {one_line(exc)}\n")
+    sys.stderr.flush()
+    return 1
+
+
+def run_reporting_user_errors(prog: str, func: Callable[[], T]) -> T | int:
+    """``func()``; an :class:`IbrlError` becomes one line on stderr and the return value 1.
+
+    With ``HYDRA_FULL_ERROR=1`` the error propagates (its traceback shows).
+    Any other exception propagates unchanged.
+    """
+    try:
+        return func()
+    except IbrlError as exc:
+        if full_error_wanted():
+            raise
+        return report_user_error(prog, exc)
