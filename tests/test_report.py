@@ -50,7 +50,7 @@ def test_groups_by_swept_override_and_summarises(tmp_path):
 
 
 def test_cli_exit_codes(tmp_path, capsys):
-    assert main([str(tmp_path / "missing")]) == 2
+    assert main([str(tmp_path / "missing")]) == 1
     (tmp_path / "empty").mkdir()
     assert main([str(tmp_path / "empty")]) == 1
     fake_run(tmp_path / "sweep", 0, "nsm", 0, 1.0)

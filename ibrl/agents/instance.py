@@ -112,6 +112,9 @@ class InstanceAgent(BaseAgent):
             global_features=self.encoder.global_features,
             feature_levels=self.encoder.feature_levels,
         )
+        check_chain = getattr(metric, "check_chain", None)  # e.g. WNNM: are its global features known?
+        if check_chain is not None:
+            check_chain(self.chain)
         self.policy.seed(seed)
         self._neighbourhood = None
         self._previous = None

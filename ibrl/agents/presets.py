@@ -26,6 +26,7 @@ from ibrl.agents.instance import InstanceAgent
 from ibrl.agents.policies import EpsilonGreedy, Softmax
 from ibrl.agents.selectors import TopKSelector
 from ibrl.agents.updates import UPDATES  # registers the update rules
+from ibrl.core.errors import ConfigError
 from ibrl.metrics import METRICS  # registers the metrics
 
 #: policy group option -> class (the policies have no registry)
@@ -86,7 +87,19 @@ def nsm_agent(observation_space: Any, action_space: Any, seed: int | None = None
 
 
 def wnnm_agent(observation_space: Any, action_space: Any, seed: int | None = None, **overrides) -> InstanceAgent:
-    """The ``wnnm`` preset of :data:`PRESETS`: Ribeiro & Hemerly's WNNM."""
+    """The ``wnnm`` preset of :data:`PRESETS`: Ribeiro & Hemerly's WNNM.
+
+    ``global_features=[...]`` is short for ``metric={"global_features": [...]}``
+    (the indices of the features that must match exactly; needed on an env
+    that does not mark them).  Raises ConfigError if both are given, and
+    at construction if neither is given and the env marks none.
+    """
+    if "global_features" in overrides:
+        glob = overrides.pop("global_features")
+        metric = dict(overrides.pop("metric", {}))
+        if "global_features" in metric:
+            raise ConfigError("wnnm: global_features given twice (as global_features= and in metric=); pass one")
+        overrides["metric"] = {**metric, "global_features": glob}
     return build_preset("wnnm", observation_space, action_space, seed, **overrides)
 
 

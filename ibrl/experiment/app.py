@@ -97,8 +97,8 @@ def resume_folder(resume: str) -> Path:
     if not run_dir.is_dir():
         raise ConfigError(f"resume={resume}: no such run folder ({run_dir})")
     if not (run_dir / ckpt.FILENAME).exists():
-        raise ChainFormatError(f"resume={resume}: {run_dir / ckpt.FILENAME}: no such file (not an ibrl run folder, "
-                               "or a run with output.checkpoint=false)")
+        raise ChainFormatError(f"{run_dir / ckpt.FILENAME}: no such file (resume={resume}: not an ibrl run folder, "
+                               "or its run had output.checkpoint=false)")
     return run_dir
 
 
@@ -129,7 +129,9 @@ def resume_overrides(argv: list[str]) -> list[str]:
     os.environ[RESUME_DIR_VAR] = str(resume_folder(str(resume.value())))
     given = {o.key_or_group for o in parsed}
     extra = {"hydra.run.dir": f"${{oc.env:{RESUME_DIR_VAR}}}", "hydra.output_subdir": "null"}
-    return [f"{key}={value}" for key, value in extra.items() if key not in given]
+    if "hydra/job_logging" not in given:  # Hydra's default log: opened at the first record, so a refused
+        extra["++hydra.job_logging.handlers.file.delay"] = "true"  # resume does not even create ibrl.log
+    return [f"{key}={value}" for key, value in extra.items() if key.lstrip("+") not in given]
 
 
 def resume_config(run_dir: Path, payload_config: dict, overrides: list[str]) -> DictConfig:

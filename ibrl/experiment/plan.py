@@ -26,7 +26,8 @@ import math
 import sys
 from pathlib import Path
 
-from ibrl.core.errors import ConfigError, IbrlError
+from ibrl.core.errors import ConfigError
+from ibrl.experiment.errors import run_reporting_user_errors
 
 
 def compose_config(overrides: list[str]):
@@ -35,9 +36,15 @@ def compose_config(overrides: list[str]):
 
     from ibrl.experiment.app import register
 
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
     register()
     with initialize_config_module("ibrl.conf", version_base="1.3"):
-        return compose("config", overrides=list(overrides))
+        try:
+            return compose("config", overrides=list(overrides))
+        except (HydraException, OmegaConfBaseException) as exc:  # a typo, an unknown option, a wrong type
+            raise ConfigError(f"{exc}{f' ({exc.__cause__})' if exc.__cause__ else ''}") from exc
 
 
 def plan_figures(paths, radius: float) -> dict:
@@ -63,11 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=None, help="path length (default: eval.max_steps, or 100)")
     parser.add_argument("--no-plot", action="store_true", help="do not draw plan.png")
     args, overrides = parser.parse_known_args(argv)
-    try:
-        return _plan(args, overrides)
-    except IbrlError as exc:
-        print(f"ibrl-plan: error: {exc}", file=sys.stderr)
-        return 1
+    return run_reporting_user_errors("ibrl-plan", lambda: _plan(args, overrides))
 
 
 def _plan(args, overrides: list[str]) -> int:

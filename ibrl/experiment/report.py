@@ -58,7 +58,9 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ibrl.core.errors import ConfigError
 from ibrl.core.persistence import atomic_write_bytes, atomic_write_text
+from ibrl.experiment.errors import run_reporting_user_errors
 from ibrl.experiment.figures import criterion_threshold, steps_to_criterion
 
 DEFAULT_IGNORE = ("seed", "resume", "train.progress", "output.dir")
@@ -409,9 +411,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-to-target", action="store_true",
                         help="add steps_to_target: first evaluation step within 5%% of the best group's final return")
     args = parser.parse_args(argv)
+    return run_reporting_user_errors("ibrl-report", lambda: _report(args))
+
+
+def _report(args) -> int:
     if not args.sweep.is_dir():
-        print(f"ibrl-report: {args.sweep} is not a folder", file=sys.stderr)
-        return 2
+        raise ConfigError(f"{args.sweep} is not a folder (give a multirun folder, or any folder holding run folders)")
     summary = build_report(args.sweep, args.out or args.sweep, args.metrics, args.group_by, tuple(args.ignore),
                            args.section_by, args.steps_to_target)
     out = args.out or args.sweep

@@ -320,9 +320,10 @@ class WNNMMetric(HardMatchMetric):
     global similarity twice the weight of local similarity, as in the paper.
 
     ``global_features=None`` takes the indices the chain carries (set from
-    the environment's marking); if neither says, ConfigError is raised when
-    the metric first meets the chain, as it is for indices outside the
-    chain's features.  ``base_weight``, ``local_weight`` must be finite and
+    the environment's marking); if neither says, ConfigError is raised by
+    :meth:`check_chain` (which an InstanceAgent calls when it is built) or
+    else when the metric first meets the chain, as it is for indices
+    outside the chain's features.  ``base_weight``, ``local_weight`` must be finite and
     >= 0 (ConfigError at construction otherwise); ``match_reward`` (default
     False) adds reward equality to ``cond``; ``include_current`` as for
     :class:`NSMMetric`.
@@ -359,22 +360,44 @@ class WNNMMetric(HardMatchMetric):
                     f"wnnm: global_features must be None or a list of feature indices >= 0, got {self.global_features!r}"
                 )
 
+    def check_chain(self, chain) -> None:
+        """Raise now what the first step on ``chain`` would: no global features known, or indices outside it.
+
+        :class:`~ibrl.agents.InstanceAgent` calls this when it builds its
+        chain, so an agent that cannot run fails at construction.
+
+        Raises
+        ------
+        ConfigError
+            If ``global_features`` is None and the chain (the env's marking)
+            carries none -- the message says how to pass them from Python
+            and from the command line -- or an index is outside the chain's
+            features.
+        """
+        self._global_indices(chain)
+
+    def _global_indices(self, chain) -> list[int]:
+        glob = self.global_features if self.global_features is not None else chain.global_features
+        if glob is None:
+            raise ConfigError(
+                f"wnnm: global_features is not set and the env marks none of its {chain.n_features} features as "
+                "global; pass metric={'global_features': [...]} (or global_features=[...]) to "
+                "make_agent('wnnm', ...), WNNMMetric(global_features=[...]) to InstanceAgent, or "
+                "metric.global_features=[...] on the command line"
+            )
+        glob = sorted(set(int(g) for g in glob))
+        bad = [g for g in glob if not 0 <= g < chain.n_features]
+        if bad:
+            raise ConfigError(f"wnnm: global_features {bad} outside the chain's {chain.n_features} features "
+                              f"(0..{chain.n_features - 1})")
+        return glob
+
     def _resolve(self, chain) -> np.ndarray:
         """The global feature indices for ``chain`` (checked against it once per chain)."""
         cached = getattr(self, "_resolved", None)
         if cached is not None and cached[0] == chain.uid:
             return cached[1]
-        glob = self.global_features if self.global_features is not None else chain.global_features
-        if glob is None:
-            raise ConfigError(
-                "wnnm: global_features is not set and the chain carries none; pass "
-                "global_features=[...] or use an env that marks its global features"
-            )
-        glob = sorted(set(int(g) for g in glob))
-        bad = [g for g in glob if not 0 <= g < chain.n_features]
-        if bad:
-            raise ConfigError(f"wnnm: global_features {bad} outside the chain's {chain.n_features} features")
-        idx = np.asarray(glob, dtype=np.int64)
+        idx = np.asarray(self._global_indices(chain), dtype=np.int64)
         self._resolved = (chain.uid, idx)
         return idx
 
