@@ -125,7 +125,11 @@ def _save(fig, path_png: str | os.PathLike, dpi: int) -> str:
     try:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=dpi)
-        os.chmod(tmp, 0o644)  # mkstemp makes 600; outputs are readable like every other file a run writes
+        # mkstemp makes 600; give the mode a plain open() would (666 less the umask: 644 under umask 022),
+        # like every other file a run writes
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path_png)
     except BaseException:
         if os.path.exists(tmp):
