@@ -185,10 +185,11 @@ def execute(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) 
                 logging.getLogger().removeHandler(handler)
                 handler.close()
     try:
-        return Run(cfg, out_dir).execute()
-    except IbrlError as exc:  # the run folder's log says why it failed (status.json says so already)
-        _log_to_files(logging.ERROR, f"run failed: {one_line(exc)}")
+        run = Run(cfg, out_dir)
+    except IbrlError as exc:  # the run folder's log says why it could not start (status.json says so already)
+        _log_to_files(logging.ERROR, f"building the run failed: {one_line(exc)}")
         raise
+    return run.execute()  # a failure while training is logged and recorded by the run itself
 
 
 def _logs_to(path: Path) -> bool:

@@ -19,7 +19,7 @@ from ibrl.core.errors import IbrlError
 
 T = TypeVar("T")
 
-#: Set (to anything but ``0``/empty) to see the traceback of a user error too, as Hydra's own errors.
+#: Set to ``1`` to see the traceback of a user error too (Hydra's own switch for its errors).
 FULL_ERROR_VAR = "HYDRA_FULL_ERROR"
 
 
@@ -37,8 +37,8 @@ class Interrupted(KeyboardInterrupt):
 
 
 def full_error_wanted() -> bool:
-    """Whether ``HYDRA_FULL_ERROR`` asks for tracebacks (Hydra's own convention: set and not ``0``)."""
-    return os.environ.get(FULL_ERROR_VAR, "") not in ("", "0")
+    """Whether ``HYDRA_FULL_ERROR=1`` asks for tracebacks (the value Hydra itself tests for)."""
+    return os.environ.get(FULL_ERROR_VAR) == "1"
 
 
 def one_line(exc: BaseException) -> str:
