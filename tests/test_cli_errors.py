@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -81,8 +82,6 @@ def stopped_run(tmp_path_factory) -> Path:
 
 
 def copy_of(folder: Path, dest: Path) -> Path:
-    import shutil
-
     shutil.copytree(folder, dest)
     return dest
 
@@ -147,6 +146,7 @@ def test_resume_of_a_folder_without_checkpoint_names_the_file(tmp_path):
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["not_a_run", "notes.txt"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["conflicting_override", "foreign_checkpoint"])
 def test_a_refused_resume_leaves_the_run_byte_identical(tmp_path, stopped_run, how):
     folder = copy_of(stopped_run, tmp_path / "run")
@@ -160,6 +160,7 @@ def test_a_refused_resume_leaves_the_run_byte_identical(tmp_path, stopped_run, h
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # and no new folder
 
 
+@pytest.mark.slow
 def test_resume_writes_into_the_run_it_resumes(tmp_path, stopped_run):
     folder = copy_of(stopped_run, tmp_path / "run")
     log_before = (folder / "ibrl.log").read_bytes()
@@ -191,6 +192,7 @@ def test_a_bug_keeps_its_traceback(tmp_path):
     assert "Traceback" in proc.stderr and "RuntimeError: a bug, not an input error" in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_multirun_runs_every_job_and_fails_without_traceback(tmp_path):
     proc = cli("-m", *TINY, "train.steps=-5,20", cwd=tmp_path)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
@@ -222,6 +224,7 @@ def test_ibrl_plan_on_bad_input(tmp_path, args, named):
 
 
 # ------------------------------------------------------------ file modes
+@pytest.mark.slow
 def test_every_file_a_run_writes_has_mode_644(tmp_path):
     khepera = ["env=khepera", "train.steps=60", "train.eval_interval=30", "env.max_episode_steps=40",
                "eval.max_steps=10", "eval.episodes=1", *QUIET]

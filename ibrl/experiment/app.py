@@ -30,6 +30,8 @@ no new ``.hydra`` record), and the log is appended to its ``ibrl.log``.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import sys
 from pathlib import Path
@@ -116,7 +118,8 @@ def resume_overrides(argv: list[str]) -> list[str]:
     from hydra._internal.utils import get_args_parser
 
     try:
-        args = get_args_parser().parse_args(argv)
+        with contextlib.redirect_stderr(io.StringIO()):  # argparse's complaint: Hydra prints its own
+            args = get_args_parser().parse_args(argv)
         parsed = OverridesParser.create().parse_overrides(args.overrides)
     except (SystemExit, HydraException):  # Hydra reports a malformed command line itself
         return []
