@@ -11,29 +11,39 @@ from ibrl.core.chain import check_action, check_reward
 from ibrl.core.encoders import make_encoder
 from ibrl.core.errors import ConfigError, InvalidInstanceError
 from ibrl.core.params import Params
-from ibrl.core.persistence import load_pickle, save_pickle
+from ibrl.core.persistence import load_state, save_state
 
 #: The ``kind`` of an agent file (:meth:`BaseAgent.save`); the bytes are :mod:`ibrl.core.persistence`'s container.
 AGENT_KIND = "ibrl-agent"
 
 
 def save_agent(agent: Any, path) -> None:
-    """Write ``agent`` (any picklable agent) to ``path`` atomically, as an ``ibrl-agent`` file."""
+    """Write ``agent`` to ``path`` atomically, as an ``ibrl-agent`` file (JSON + arrays, :mod:`ibrl.core.state_io`).
+
+    Raises
+    ------
+    StateError
+        Naming the attribute, if the agent holds something a state file cannot
+        (a foreign object, a class outside the allow-list); nothing is written.
+    """
     import ibrl
 
-    save_pickle(path, agent, kind=AGENT_KIND, meta={"class": f"{type(agent).__module__}.{type(agent).__qualname__}",
-                                                  "ibrl_version": ibrl.__version__})
+    save_state(path, agent, kind=AGENT_KIND, root="agent",
+               meta={"class": f"{type(agent).__module__}.{type(agent).__qualname__}",
+                     "ibrl_version": ibrl.__version__})
 
 
 def load_agent_file(path) -> Any:
-    """The agent saved at ``path`` by :func:`save_agent`.
+    """The agent saved at ``path`` by :func:`save_agent`; loading never runs code from the file.
 
     Raises
     ------
     ChainFormatError
-        Naming the file, if it is missing, truncated, corrupted, or not an agent file.
+        Naming the file, if it is missing, truncated, corrupted, not an agent
+        file, written by an older ibrl (a pickle, refused), or names a class
+        outside the allow-list of :mod:`ibrl.core.state_io`.
     """
-    agent, _meta = load_pickle(path, kind=AGENT_KIND)
+    agent, _meta = load_state(path, kind=AGENT_KIND)
     return agent
 
 
@@ -114,7 +124,7 @@ class BaseAgent(Params):
         return int(clone.step(obs, 0.0, False, False, None, info=info))
 
     def save(self, path) -> None:
-        """Write the agent to ``path`` atomically (an ``ibrl-agent`` file; only load files you trust: a pickle)."""
+        """Write the agent to ``path`` atomically (an ``ibrl-agent`` file: JSON + arrays, safe to load)."""
         save_agent(self, path)
 
     @classmethod

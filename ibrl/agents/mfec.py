@@ -132,6 +132,25 @@ class ECTable:
         self.last_used[row] = clock
         self._rows[raw] = row
 
+    def __getstate__(self) -> dict:
+        # The tree is a foreign object: keep what rebuilds it exactly instead (the snapshot it indexes is
+        # keys[:block_n] with the dirty rows' keys as they were when it was built).
+        state = {k: v for k, v in self.__dict__.items() if k != "_tree"}
+        if self._tree is not None:
+            dirty = np.flatnonzero(self._dirty[: self._block_n])
+            state["_tree_dirty_keys"] = np.asarray(self._tree.data)[dirty].copy()
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        dirty_keys = state.pop("_tree_dirty_keys", None)
+        self.__dict__.update(state)
+        self._tree = None
+        if dirty_keys is not None:
+            points = self.keys[: self._block_n].copy()
+            points[np.flatnonzero(self._dirty[: self._block_n])] = dirty_keys
+            self._tree = build_tree(points, self.backend)
+
     def nbytes(self) -> int:
         return self.keys.nbytes + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
 

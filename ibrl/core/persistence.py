@@ -1,4 +1,4 @@
-"""Atomic, versioned, checksummed files: chains and checkpoints.
+"""Atomic, versioned, checksummed files: chains, checkpoints and agent files.
 
 A container file is::
 
@@ -10,6 +10,11 @@ corrupted or foreign file is refused with :class:`ChainFormatError` before
 anything is built from it.  Writing goes to a temporary file in the same
 folder, is flushed to disk and then renamed over the target, so a crash
 leaves either the old file or the new one, never half of one.
+
+Payloads are data only: a chain is an ``.npz``; checkpoints and agent files
+(:func:`save_state`) an ``.npz`` of a JSON document and arrays
+(:mod:`ibrl.core.state_io`).  Every ``.npz`` is read with
+``allow_pickle=False``, so loading a file never runs code from it.
 """
 
 from __future__ import annotations
@@ -18,13 +23,13 @@ import hashlib
 import io
 import json
 import os
-import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ibrl.core import state_io
 from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ChainFormatError
 
@@ -76,11 +81,12 @@ def write_container(path, kind: str, format_version: int, payload: bytes, meta: 
     atomic_write_bytes(path, MAGIC + len(head).to_bytes(8, "little") + head + payload)
 
 
-def read_container(path, kind: str, format_version: int) -> tuple[dict, bytes]:
+def read_container(path, kind: str, format_version: int, older: dict[int, str] | None = None) -> tuple[dict, bytes]:
     """Read a container written by :func:`write_container`; returns ``(header, payload)``.
 
     Raises ChainFormatError naming the file if it is not such a file, is of
-    another kind or version, is truncated, or fails its checksum.
+    another kind or version, is truncated, or fails its checksum.  ``older``
+    maps a retired format version to the message its files are refused with.
     """
     path = Path(path)
     try:
@@ -100,6 +106,8 @@ def read_container(path, kind: str, format_version: int) -> tuple[dict, bytes]:
         raise ChainFormatError(f"{path}: corrupted header: {exc}") from None
     if header.get("kind") != kind:
         raise ChainFormatError(f"{path}: holds a {header.get('kind')!r}, expected a {kind!r}")
+    if older and header.get("format_version") in older:
+        raise ChainFormatError(older[header["format_version"]])
     if header.get("format_version") != format_version:
         raise ChainFormatError(
             f"{path}: {kind} format version {header.get('format_version')} is not supported "
@@ -151,18 +159,61 @@ def load_chain(path) -> InstanceChain:
         raise ChainFormatError(f"{path}: {exc}") from None
 
 
-CHECKPOINT_FORMAT_VERSION = 1
+#: Version 2: a state tree as JSON + ``.npz`` (:mod:`ibrl.core.state_io`).  Version 1 was a pickle, never loaded.
+CHECKPOINT_FORMAT_VERSION = 2
+#: the ``.npz`` member holding the JSON document of a state file
+DOCUMENT = "__document__"
 
 
-def save_pickle(path, obj: Any, kind: str = "checkpoint", meta: dict | None = None) -> None:
-    """Pickle ``obj`` into a checksummed container at ``path``, atomically."""
-    write_container(path, kind, CHECKPOINT_FORMAT_VERSION, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL), meta)
+def _older_version_message(path, kind: str) -> str:
+    return (f"{path}: this {kind} was written by an older ibrl (format version 1, a pickle) and cannot be loaded "
+            "safely; this ibrl reads version 2 (JSON + arrays) only")
 
 
-def load_pickle(path, kind: str = "checkpoint") -> tuple[Any, dict]:
-    """Read an object written by :func:`save_pickle`; returns ``(obj, meta)``.
+def save_state(path, tree: Any, kind: str = "checkpoint", meta: dict | None = None, root: str = "state") -> None:
+    """Write the state tree ``tree`` (see :mod:`ibrl.core.state_io`) into a checksummed container, atomically.
 
-    Only load files you trust: the payload is a pickle.
+    The payload is an ``.npz``: the tree's JSON document (member
+    ``__document__``, UTF-8 bytes) and its arrays.  Raises
+    :class:`~ibrl.core.state_io.StateError` naming the path (under ``root``)
+    of a value a state file cannot hold; nothing is written then.
     """
-    header, payload = read_container(path, kind, CHECKPOINT_FORMAT_VERSION)
-    return pickle.loads(payload), header["meta"]
+    document, arrays = state_io.encode(tree, root)
+    text = json.dumps(document, allow_nan=False, separators=(",", ":")).encode("utf-8")
+    buf = io.BytesIO()
+    np.savez(buf, **{DOCUMENT: np.frombuffer(text, dtype=np.uint8)}, **arrays)
+    write_container(path, kind, CHECKPOINT_FORMAT_VERSION, buf.getvalue(), meta)
+
+
+def load_state(path, kind: str = "checkpoint") -> tuple[Any, dict]:
+    """Read a state tree written by :func:`save_state`; returns ``(tree, meta)``.
+
+    Safe on any file: the JSON parser and ``np.load(allow_pickle=False)``
+    only make data, and only allow-listed classes are built.
+
+    Raises
+    ------
+    ChainFormatError
+        Naming the file, if it is missing, truncated, corrupted, of another
+        kind, written by an older ibrl (a pickle: refused unread), malformed,
+        or names a class a state file may not hold.
+    """
+    header, payload = read_container(path, kind, CHECKPOINT_FORMAT_VERSION,
+                                     older={1: _older_version_message(path, kind)})
+    try:
+        with np.load(io.BytesIO(payload), allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+    except Exception as exc:  # checksum passed, so this is a writer bug or a forged file
+        raise ChainFormatError(f"{path}: payload is not a valid state archive: {exc}") from None
+    raw = arrays.pop(DOCUMENT, None)
+    if raw is None or raw.dtype != np.uint8 or raw.ndim != 1:
+        raise ChainFormatError(f"{path}: the state archive has no document")
+    try:
+        document = json.loads(raw.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ChainFormatError(f"{path}: corrupted state document: {exc}") from None
+    try:
+        tree = state_io.decode(document, arrays, where=str(path))
+    except RecursionError:
+        raise ChainFormatError(f"{path}: the state document is nested too deeply") from None
+    return tree, header["meta"]

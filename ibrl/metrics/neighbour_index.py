@@ -140,6 +140,15 @@ class RadiusIndex:
             return parts_ids[0], parts_sq[0]
         return np.concatenate(parts_ids), np.concatenate(parts_sq)
 
+    def __getstate__(self) -> dict:
+        # The tree is a foreign object: state files hold plain data, so it is rebuilt from the block on load.
+        return {k: v for k, v in self.__dict__.items() if k != "_tree"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        # The same points give the same tree, so queries stay bit-identical.
+        self._tree = build_tree(self._block_pts, self.backend) if self._block_pts.shape[0] else None
+
     def nbytes(self) -> int:
         """Bytes of the block copy (the tree's own nodes not counted)."""
         return self._block_ids.nbytes + self._block_pts.nbytes

@@ -1,0 +1,450 @@
+"""State trees as JSON plus numpy arrays: files that are safe to load.
+
+Run checkpoints and agent files hold a *state tree*: the objects of a run
+(agent, arbiter, counters) taken apart into plain data.  :func:`encode`
+turns a tree into a JSON-able document and a dict of numpy arrays (stored
+as an ``.npz`` read with ``allow_pickle=False``); :func:`decode` builds the
+tree back.  Loading never runs code from the file: the JSON parser and
+numpy's array reader only make data, and the only classes ever built are
+those of an explicit allow-list (:func:`state_class`, :data:`BUILTIN_CLASSES`),
+through ``cls.__new__(cls)`` and then ``__setstate__(state)`` or
+``__dict__.update(state)`` with the decoded state.
+
+What a tree may hold (anything else raises :class:`StateError` at save time,
+naming the path to the offending value):
+
+* ``None``, ``bool``, ``int``, ``float`` (NaN and infinities included), ``str``, ``bytes``;
+* ``list``, ``tuple``, ``dict`` (any keys the tree may hold: tabular Q tables
+  key on tuples and bytes), ``set``, ``frozenset``, ``collections.deque``;
+* numpy arrays of a non-object dtype, numpy scalars and dtypes,
+  ``array.array`` and ``bytearray`` (stored as arrays);
+* ``numpy.random.Generator`` (its bit generator's name and state);
+* instances of allow-listed classes; the state of an instance is its
+  ``__getstate__()`` if its class defines one, else its ``__dict__``.  A
+  component whose attributes hold foreign objects (a scipy tree, a
+  compiled container) drops them in ``__getstate__`` and rebuilds them.
+
+Objects that appear twice (the same array held by two components) are
+stored once and come back shared, as with pickle; cycles through objects,
+lists, dicts and sets are restored.
+
+The document's nodes: ``null``, booleans, numbers and strings are
+themselves; every container is a JSON object whose key ``"$"`` names its
+kind: ``{"$": "dict", "id": 0, "map": {...}}`` (``str`` keys),
+``{"$": "dict", "id": 1, "items": [[key, value], ...]}`` (other keys),
+``{"$": "tuple", "items": [...]}``, ``{"$": "array", "npz": "a3"}`` (or
+inline ``dtype``/``shape``/``b64`` for small ones), ``{"$": "object",
+"class": "ibrl.agents.instance.InstanceAgent", "id": 5, "state": ...}``,
+``{"$": "ref", "id": 3}`` for the second sighting of object 3, ...
+"""
+
+from __future__ import annotations
+
+import array as pyarray
+import base64
+import collections
+import importlib
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from ibrl.core.errors import ChainFormatError, IbrlError
+
+__all__ = ["StateError", "state_class", "encode", "decode", "is_state_class", "BUILTIN_CLASSES"]
+
+#: Arrays up to this many bytes are written inline in the JSON (base64); larger ones go to the ``.npz``.
+INLINE_ARRAY_BYTES = 256
+
+#: The ibrl classes a state file may hold, as ``"module:qualname"``; imported only when a file names one.
+BUILTIN_CLASSES: tuple[str, ...] = (
+    "ibrl.agents.instance:InstanceAgent",
+    "ibrl.agents.baselines:TabularQ",
+    "ibrl.agents.baselines:WindowQ",
+    "ibrl.agents.baselines:RandomAgent",
+    "ibrl.agents.baselines:BehaviourAgent",
+    "ibrl.agents.pose_q:PoseQ",
+    "ibrl.agents.mfec:MFECAgent",
+    "ibrl.agents.mfec:ECTable",
+    "ibrl.agents.diagnostics:TrueStateStore",
+    "ibrl.agents.estimators:UniformMean",
+    "ibrl.agents.estimators:WeightedMean",
+    "ibrl.agents.selectors:TopKSelector",
+    "ibrl.agents.policies:EpsilonGreedy",
+    "ibrl.agents.policies:Softmax",
+    "ibrl.agents.exploration:NoveltyBonus",
+    "ibrl.agents.updates:NSMUpdate",
+    "ibrl.agents.updates:WNNMUpdate",
+    "ibrl.agents.updates:QUpdate",
+    "ibrl.agents.updates_chain:WNNMReplayUpdate",
+    "ibrl.agents.updates_chain:WNNMLambdaUpdate",
+    "ibrl.core.chain:InstanceChain",
+    "ibrl.core.encoders:Encoder",
+    "ibrl.core.encoders:BinningEncoder",
+    "ibrl.core.encoders:ScalingEncoder",
+    "ibrl.core.encoders:_Part",
+    "ibrl.core.protocols:Neighbourhood",
+    "ibrl.core.arbiter:Arbiter",
+    "ibrl.core.arbiter:Decision",
+    "ibrl.core.chain:Instance",
+    "ibrl.core.protocols:PolicyContext",
+    "ibrl.metrics.hard_match:NSMMetric",
+    "ibrl.metrics.hard_match:WNNMMetric",
+    "ibrl.metrics.kernel:RBFMetric",
+    "ibrl.metrics.kernel:HammingMetric",
+    "ibrl.metrics.neighbour_index:RadiusIndex",
+    "ibrl.metrics.suffix_index:SuffixIndex",
+    "ibrl.envs.khepera.behaviours:ReflexAvoidance",
+    "ibrl.envs.khepera.behaviours:Phototaxis",
+    "ibrl.envs.highway_reflex:HighwayReflex",
+    "ibrl.experiment.training:RunState",
+    # foreign data classes agents hold (their observation and action spaces)
+    "gymnasium.spaces.discrete:Discrete",
+    "gymnasium.spaces.box:Box",
+    "gymnasium.spaces.multi_discrete:MultiDiscrete",
+    "gymnasium.spaces.multi_binary:MultiBinary",
+    "gymnasium.spaces.tuple:Tuple",
+    "gymnasium.spaces.dict:Dict",
+)
+
+_BIT_GENERATORS = {"PCG64": np.random.PCG64, "PCG64DXSM": np.random.PCG64DXSM, "MT19937": np.random.MT19937,
+                   "Philox": np.random.Philox, "SFC64": np.random.SFC64}
+
+#: classes registered with :func:`state_class`, by "module.qualname"
+_REGISTERED: dict[str, type] = {}
+
+
+class StateError(IbrlError, TypeError):
+    """A value cannot go into a state file (raised when saving; the message names its path in the tree)."""
+
+
+def _name(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def state_class(cls: type) -> type:
+    """Class decorator: allow instances of ``cls`` in state files (for plugins' components); returns ``cls``.
+
+    Built-in ibrl classes are listed in :data:`BUILTIN_CLASSES` instead, so
+    that nothing needs importing before a file names them.
+    """
+    if not isinstance(cls, type):
+        raise TypeError(f"state_class decorates a class, got {cls!r}")
+    _REGISTERED[_name(cls)] = cls
+    return cls
+
+
+def _builtin_names() -> dict[str, str]:
+    return {spec.replace(":", "."): spec for spec in BUILTIN_CLASSES}
+
+
+_BUILTIN = _builtin_names()
+
+
+def is_state_class(cls: type) -> bool:
+    """Whether instances of ``cls`` may go into a state file."""
+    name = _name(cls)
+    return _REGISTERED.get(name) is cls or (name in _BUILTIN and _resolve(name) is cls)
+
+
+def _resolve(name: str) -> type | None:
+    """The allow-listed class called ``name`` (``module.qualname``), or None: never imports anything else."""
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    spec = _BUILTIN.get(name)
+    if spec is None:
+        return None
+    module, qualname = spec.split(":")
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part, None)
+    if not isinstance(obj, type) or _name(obj) != name:
+        return None
+    return obj
+
+
+# ---------------------------------------------------------------- encoding
+class _Encoder:
+    def __init__(self):
+        self.arrays: dict[str, np.ndarray] = {}
+        self.memo: dict[int, int] = {}  # id(obj) -> node id
+        self.keep: list[Any] = []  # keeps encoded objects alive so their ids stay unique
+
+    def _remember(self, obj: Any, node: dict) -> dict:
+        node["id"] = len(self.memo)
+        self.memo[id(obj)] = node["id"]
+        self.keep.append(obj)
+        return node
+
+    def array_node(self, arr: np.ndarray, path: str) -> dict:
+        if arr.dtype.hasobject or arr.dtype.fields is not None:
+            raise StateError(f"{path}: numpy arrays of dtype {arr.dtype} cannot go into a state file (object or "
+                             "structured dtype)")
+        if arr.nbytes <= INLINE_ARRAY_BYTES:
+            return {"$": "array", "dtype": arr.dtype.str, "shape": list(arr.shape),
+                    "b64": base64.b64encode(np.ascontiguousarray(arr).tobytes()).decode("ascii")}
+        key = f"a{len(self.arrays)}"
+        self.arrays[key] = arr
+        return {"$": "array", "npz": key}
+
+    def __call__(self, obj: Any, path: str) -> Any:  # noqa: C901  (one branch per kind, in one place)
+        t = type(obj)
+        if obj is None or t is bool or t is str:
+            return obj
+        if t is int:
+            return obj
+        if t is float:
+            if math.isfinite(obj):
+                return obj
+            return {"$": "float", "value": "nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf")}
+        if t is bytes:
+            return {"$": "bytes", "b64": base64.b64encode(obj).decode("ascii")}
+        if t is tuple:
+            return {"$": "tuple", "items": [self(v, f"{path}[{i}]") for i, v in enumerate(obj)]}
+        if t is frozenset:
+            return {"$": "frozenset", "items": [self(v, f"{path}{{}}") for v in obj]}
+        if isinstance(obj, np.generic) and t.__module__ == "numpy":
+            if obj.dtype.hasobject:
+                raise StateError(f"{path}: a numpy object scalar cannot go into a state file")
+            return {"$": "scalar", "dtype": obj.dtype.str, "b64": base64.b64encode(obj.tobytes()).decode("ascii")}
+        if isinstance(obj, np.dtype):
+            if obj.hasobject or obj.fields is not None:
+                raise StateError(f"{path}: dtype {obj} cannot go into a state file")
+            return {"$": "dtype", "str": obj.str}
+        if id(obj) in self.memo:
+            return {"$": "ref", "id": self.memo[id(obj)]}
+        if t is list:
+            node = self._remember(obj, {"$": "list", "items": None})
+            node["items"] = [self(v, f"{path}[{i}]") for i, v in enumerate(obj)]
+            return node
+        if t is dict:
+            if all(type(k) is str for k in obj) and "$" not in obj:
+                return self._plain_dict(obj, path)
+            node = self._remember(obj, {"$": "dict", "items": None})
+            node["items"] = [[self(k, f"{path}{{key}}"), self(v, f"{path}[{k!r}]")] for k, v in obj.items()]
+            return node
+        if t is set:
+            node = self._remember(obj, {"$": "set", "items": None})
+            node["items"] = [self(v, f"{path}{{}}") for v in obj]
+            return node
+        if t is collections.deque:
+            node = self._remember(obj, {"$": "deque", "maxlen": obj.maxlen, "items": None})
+            node["items"] = [self(v, f"{path}[{i}]") for i, v in enumerate(obj)]
+            return node
+        if t is np.ndarray:
+            return self._remember(obj, self.array_node(obj, path))
+        if t is pyarray.array:
+            node = self.array_node(np.frombuffer(obj, dtype=np.dtype(obj.typecode)).copy(), path)
+            return self._remember(obj, {**node, "as": "array.array", "typecode": obj.typecode})
+        if t is bytearray:
+            node = self.array_node(np.frombuffer(obj, dtype=np.uint8).copy(), path)
+            return self._remember(obj, {**node, "as": "bytearray"})
+        if t is np.random.Generator:
+            bg = obj.bit_generator
+            name = type(bg).__name__
+            if _BIT_GENERATORS.get(name) is not type(bg):
+                raise StateError(f"{path}: numpy bit generator {name} cannot go into a state file")
+            node = self._remember(obj, {"$": "generator", "bit_generator": name, "state": None})
+            node["state"] = self(bg.state, f"{path}.bit_generator.state")
+            return node
+        if isinstance(obj, type) or callable(obj) and not hasattr(obj, "__dict__"):
+            raise StateError(f"{path}: {obj!r} (a {t.__name__}) cannot go into a state file: only data and "
+                             "allow-listed components can")
+        if not is_state_class(t):
+            raise StateError(
+                f"{path}: a {_name(t)} cannot go into a state file: its class is not allow-listed (an ibrl "
+                "component lists it in ibrl.core.state_io.BUILTIN_CLASSES, a plugin decorates it with "
+                "@ibrl.core.state_io.state_class; a cache of a foreign object is dropped in __getstate__)")
+        if isinstance(obj, tuple):  # a NamedTuple
+            node = self._remember(obj, {"$": "namedtuple", "class": _name(t), "items": None})
+            node["items"] = [self(v, f"{path}[{i}]") for i, v in enumerate(obj)]
+            return node
+        getstate = getattr(t, "__getstate__", None)
+        if getstate is not None and getstate is not getattr(object, "__getstate__", None):
+            state = obj.__getstate__()
+        elif hasattr(obj, "__dict__"):
+            state = obj.__dict__
+        else:
+            raise StateError(f"{path}: a {_name(t)} has neither __getstate__ nor __dict__")
+        node = self._remember(obj, {"$": "object", "class": _name(t), "state": None})
+        node["state"] = self(state, f"{path}")
+        return node
+
+    def _plain_dict(self, obj: dict, path: str) -> dict:
+        # remembered like any dict; the memo id goes in a side table since a plain dict has no room for it
+        node_id = len(self.memo)
+        self.memo[id(obj)] = node_id
+        self.keep.append(obj)
+        items = {k: self(v, f"{path}.{k}" if k.isidentifier() else f"{path}[{k!r}]") for k, v in obj.items()}
+        return {"$": "dict", "id": node_id, "map": items}
+
+
+def encode(tree: Any, root: str = "state") -> tuple[Any, dict[str, np.ndarray]]:
+    """``(document, arrays)``: ``tree`` as JSON-able data and the arrays it refers to by name.
+
+    ``root`` names the tree in error messages (``"agent"`` gives paths like
+    ``agent.metric._index``).  Raises :class:`StateError` naming the path of
+    the first value a state file cannot hold.
+    """
+    enc = _Encoder()
+    return enc(tree, root), enc.arrays
+
+
+# ---------------------------------------------------------------- decoding
+class _Decoder:
+    def __init__(self, arrays: Callable[[str], np.ndarray], where: str):
+        self.arrays = arrays
+        self.where = where
+        self.memo: dict[int, Any] = {}
+
+    def fail(self, msg: str) -> ChainFormatError:
+        return ChainFormatError(f"{self.where}: {msg}")
+
+    def _keep(self, node: dict, obj: Any) -> Any:
+        if "id" in node:
+            self.memo[node["id"]] = obj
+        return obj
+
+    def array(self, node: dict) -> np.ndarray:
+        if "npz" in node:
+            return self.arrays(node["npz"])
+        try:
+            dtype = np.dtype(node["dtype"])
+            if dtype.hasobject:
+                raise self.fail(f"array of dtype {dtype} refused")
+            raw = base64.b64decode(node["b64"], validate=True)
+            return np.frombuffer(raw, dtype=dtype).reshape(node["shape"]).copy()
+        except ChainFormatError:
+            raise
+        except Exception as exc:
+            raise self.fail(f"bad inline array: {exc}") from None
+
+    def __call__(self, node: Any) -> Any:  # noqa: C901
+        if node is None or isinstance(node, (bool, int, float, str)):
+            return node
+        if isinstance(node, list):  # a JSON list only appears inside tagged nodes
+            raise self.fail("a bare list in the document")
+        if not isinstance(node, dict):
+            raise self.fail(f"unexpected {type(node).__name__} in the document")
+        tag = node.get("$")
+        if tag is None:
+            raise self.fail("a JSON object without a '$' tag")
+        if tag == "ref":
+            try:
+                return self.memo[node["id"]]
+            except (KeyError, TypeError):
+                raise self.fail(f"reference to an unknown object {node.get('id')!r}") from None
+        if tag == "float":
+            return float(node["value"]) if node.get("value") in ("nan", "inf", "-inf") else self._bad(node)
+        if tag == "bytes":
+            return base64.b64decode(node["b64"], validate=True)
+        if tag == "tuple":
+            return tuple(self(v) for v in self._items(node))
+        if tag == "frozenset":
+            return frozenset(self(v) for v in self._items(node))
+        if tag == "list":
+            out = self._keep(node, [])
+            out.extend(self(v) for v in self._items(node))
+            return out
+        if tag == "dict":
+            out = self._keep(node, {})
+            if "map" in node:
+                if not isinstance(node["map"], dict):
+                    raise self.fail("bad dict node")
+                for k, v in node["map"].items():
+                    out[k] = self(v)
+            else:
+                for pair in self._items(node):
+                    if not (isinstance(pair, list) and len(pair) == 2):
+                        raise self.fail("bad dict item")
+                    out[self(pair[0])] = self(pair[1])
+            return out
+        if tag == "set":
+            out = self._keep(node, set())
+            out.update(self(v) for v in self._items(node))
+            return out
+        if tag == "deque":
+            out = self._keep(node, collections.deque(maxlen=node.get("maxlen")))
+            out.extend(self(v) for v in self._items(node))
+            return out
+        if tag == "array":
+            arr = self.array(node)
+            kind = node.get("as")
+            if kind == "array.array":
+                return self._keep(node, pyarray.array(node["typecode"], arr.tobytes()))
+            if kind == "bytearray":
+                return self._keep(node, bytearray(arr.tobytes()))
+            return self._keep(node, arr)
+        if tag == "scalar":
+            dtype = np.dtype(node["dtype"])
+            if dtype.hasobject:
+                raise self.fail("object scalar refused")
+            return np.frombuffer(base64.b64decode(node["b64"], validate=True), dtype=dtype)[0]
+        if tag == "dtype":
+            dtype = np.dtype(node["str"])
+            if dtype.hasobject:
+                raise self.fail("object dtype refused")
+            return dtype
+        if tag == "generator":
+            cls = _BIT_GENERATORS.get(node.get("bit_generator"))
+            if cls is None:
+                raise self.fail(f"unknown bit generator {node.get('bit_generator')!r}")
+            bg = cls()
+            gen = self._keep(node, np.random.Generator(bg))
+            try:
+                bg.state = self(node["state"])
+            except (TypeError, ValueError, KeyError) as exc:
+                raise self.fail(f"bad {cls.__name__} state: {exc}") from None
+            return gen
+        if tag in ("object", "namedtuple"):
+            cls = _resolve(str(node.get("class")))
+            if cls is None:
+                raise self.fail(f"refused to build a {node.get('class')!r}: not a class ibrl state files may hold "
+                                "(only allow-listed ibrl components and data classes are built on load)")
+            if tag == "namedtuple":
+                return self._keep(node, cls(*(self(v) for v in self._items(node))))
+            obj = self._keep(node, cls.__new__(cls))
+            state = self(node.get("state"))
+            setstate = getattr(cls, "__setstate__", None)
+            if setstate is not None:
+                obj.__setstate__(state)
+            elif isinstance(state, dict):
+                obj.__dict__.update(state)
+            else:
+                raise self.fail(f"the state of a {node['class']} is not a dict")
+            return obj
+        return self._bad(node)
+
+    def _items(self, node: dict) -> list:
+        items = node.get("items")
+        if not isinstance(items, list):
+            raise self.fail(f"bad {node.get('$')} node")
+        return items
+
+    def _bad(self, node: dict):
+        raise self.fail(f"unknown node {str(node)[:80]!r}")
+
+
+def decode(document: Any, arrays: Callable[[str], np.ndarray] | dict[str, np.ndarray], where: str = "state") -> Any:
+    """The tree :func:`encode` gave ``document`` and ``arrays`` for.
+
+    ``arrays`` maps the names the document refers to (a dict, or a callable
+    raising ``KeyError``).  ``where`` (the file) prefixes error messages.
+    Raises :class:`~ibrl.core.errors.ChainFormatError` if the document is
+    malformed or names a class outside the allow-list (nothing of it is
+    built then).
+    """
+    lookup = arrays.__getitem__ if isinstance(arrays, dict) else arrays
+
+    def get(name: str) -> np.ndarray:
+        try:
+            return lookup(name)
+        except KeyError:
+            raise ChainFormatError(f"{where}: the document refers to a missing array {name!r}") from None
+
+    try:
+        return _Decoder(get, where)(document)
+    except ChainFormatError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ChainFormatError(f"{where}: malformed state document ({type(exc).__name__}: {exc})") from None
