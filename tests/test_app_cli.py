@@ -122,7 +122,7 @@ def test_plugin_metric_is_selectable_on_the_command_line(tmp_path, monkeypatch):
     out = only_run_dir(work)
     config = (out / "config.yaml").read_text()
     assert "_target_: ibrl_test_plugin.ScaledHamming" in config and "scale: 2.5" in config
-    monkeypatch.syspath_prepend(str(site))  # the checkpoint pickles the plugin's metric
+    monkeypatch.syspath_prepend(str(site))  # the checkpoint names the plugin's registered metric class
     payload, _ = ckpt.load_checkpoint(out / "checkpoint.ckpt")
     assert type(payload["agent"].metric).__name__ == "ScaledHamming" and payload["agent"].metric.scale == 2.5
     typo = ibrl("agent=instance", "metric=scaled_hamming", "metric.scal=1", cwd=work, env=env, check=False)

@@ -1,4 +1,4 @@
-"""Run checkpoints (ibrl.experiment.checkpoint): contents, integrity, unpicklable envs."""
+"""Run checkpoints (ibrl.experiment.checkpoint): contents, integrity, envs that cannot be stored exactly."""
 
 from __future__ import annotations
 
@@ -36,7 +36,9 @@ def test_checkpoint_holds_agent_env_arbiter_and_counters(tmp_path):
     assert [r["step"] for r in state.episode_rows] == [80]
     agent = payload["agent"]
     assert len(agent.chain) == 130 + 2  # one first instance per episode
-    assert payload["env"].unwrapped._steps == 50  # mid-episode pose and counters travel too
+    env = payload["env"]  # the env's dynamic state, not the env: mid-episode pose and counters travel
+    assert env["exact"] and [layer["class"] for layer in env["layers"]][-1] == "KheperaLightEnv"
+    assert env["layers"][-1]["state"]["steps"] == 50 and env["layers"][0]["state"]["_elapsed_steps"] == 50
     assert set(payload["arbiter"].activations) == {"reflex", "learner"}
     assert payload["config"]["train"]["steps"] == 200
     assert isinstance(agent.policy.get_state(), dict)
@@ -87,12 +89,13 @@ if "ibrl_test/Unpicklable-v0" not in gym.registry:
     gym.register("ibrl_test/Unpicklable-v0", entry_point=UnpicklableEnv)
 
 
-def test_unpicklable_env_keeps_its_rng_state_and_resumes_at_an_episode(tmp_path, caplog):
+def test_an_env_holding_a_foreign_object_keeps_its_rng_state_and_resumes_at_an_episode(tmp_path, caplog):
     over = ["env=gym", "env.id=ibrl_test/Unpicklable-v0", "agent=tabular_q", "arbiter=none", "train.steps=100",
             "train.eval_interval=0", "train.checkpoint_interval=50", "eval.episodes=2"]
     run(make_cfg(*over, "train.stop_at=50"), tmp_path)
     payload, _ = ckpt.load_checkpoint(tmp_path / ckpt.FILENAME)
-    assert payload["env"] is None and payload["env_rng_state"]["bit_generator"] == "PCG64"
+    assert not payload["env"]["exact"] and "env.UnpicklableEnv.lock: a _thread.lock" in payload["env"]["why"]
+    assert payload["env"]["np_random"].bit_generator.state["bit_generator"] == "PCG64"
     metrics = execute(make_cfg(f"resume={tmp_path}"), tmp_path / "x", [f"resume={tmp_path}"])
     assert metrics["train_steps"] == 100
     assert "fresh episode" in caplog.text

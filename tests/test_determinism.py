@@ -24,7 +24,6 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
-from ibrl.core.persistence import load_pickle
 from ibrl.experiment import checkpoint as ckpt
 from ibrl.experiment.loop import TIMING_KEYS, run
 
@@ -44,7 +43,7 @@ def make_cfg(*overrides):
 
 def snapshot(run_dir: Path) -> dict:
     """Everything a run leaves that must be reproducible, as comparable (bytes-level) values."""
-    payload, meta = load_pickle(run_dir / ckpt.FILENAME, kind=ckpt.KIND)
+    payload, meta = ckpt.load_checkpoint(run_dir / ckpt.FILENAME)
     agent, env, state = payload["agent"], payload["env"], payload["state"]
     snap = {
         "metrics": {k: v for k, v in json.loads((run_dir / "metrics.json").read_text()).items()
@@ -57,7 +56,7 @@ def snapshot(run_dir: Path) -> dict:
         "eval_rows": state.eval_rows,
         "counters": (state.step, state.episode, state.reflex_activations, state.collisions),
         "arbiter": dict(payload["arbiter"].activations),
-        "env_rng": env.unwrapped.np_random.bit_generator.state,
+        "env_rng": env["layers"][-1]["state"]["np_random"].bit_generator.state,
     }
     chain = getattr(agent, "chain", None)
     if chain is not None:

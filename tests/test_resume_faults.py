@@ -125,13 +125,13 @@ def damage(path: Path, how: str) -> str:
         return "truncated: payload has"
     if how == "corrupted":
         data = bytearray(raw)
-        data[-100] ^= 0x01  # one bit inside the pickle
+        data[-100] ^= 0x01  # one bit inside the payload
         path.write_bytes(bytes(data))
         return "checksum mismatch: the file is corrupted"
     if how == "wrong_version":
         header, payload = persistence.read_container(path, ckpt.KIND, persistence.CHECKPOINT_FORMAT_VERSION)
         persistence.write_container(path, ckpt.KIND, 99, payload, header["meta"])
-        return "format version 99 is not supported (this ibrl reads version 1)"
+        return "format version 99 is not supported (this ibrl reads version 2)"
     if how == "foreign":
         path.write_bytes(b"PK\x03\x04 not a checkpoint at all")
         return "not an ibrl file (bad magic"
@@ -215,7 +215,7 @@ def _ctrl_c(*args, **kwargs):
 @pytest.mark.parametrize("where", ["write", "fsync", "replace", "ctrl_c"])
 def test_a_failed_write_leaves_the_previous_file_whole(tmp_path, monkeypatch, where):
     path = tmp_path / "checkpoint.ckpt"
-    persistence.save_pickle(path, {"step": 1, "data": list(range(1000))}, kind=ckpt.KIND, meta={"step": 1})
+    persistence.save_state(path, {"step": 1, "data": list(range(1000))}, kind=ckpt.KIND, meta={"step": 1})
     good = path.read_bytes()
     real_fdopen = os.fdopen
     if where == "write":
@@ -228,13 +228,13 @@ def test_a_failed_write_leaves_the_previous_file_whole(tmp_path, monkeypatch, wh
         monkeypatch.setattr(persistence.os, "fsync", _ctrl_c)
     expected = KeyboardInterrupt if where == "ctrl_c" else OSError
     with pytest.raises(expected) as info:
-        persistence.save_pickle(path, {"step": 2, "data": list(range(5000))}, kind=ckpt.KIND, meta={"step": 2})
+        persistence.save_state(path, {"step": 2, "data": list(range(5000))}, kind=ckpt.KIND, meta={"step": 2})
     monkeypatch.undo()
     if expected is OSError:
         assert info.value.errno == errno.ENOSPC and info.value.filename == str(path)  # names the file
         assert "No space left on device" in str(info.value) and str(path) in str(info.value)
     assert path.read_bytes() == good
-    assert persistence.load_pickle(path, kind=ckpt.KIND)[0]["step"] == 1
+    assert persistence.load_state(path, kind=ckpt.KIND)[0]["step"] == 1
     assert no_temp_files(tmp_path)
 
 
@@ -398,9 +398,8 @@ def test_plugin_faults_on_the_command_line(tmp_path, plugin_site, monkeypatch):
     assert "training step 119 (episode 3): env.step(" in err and "failed: RuntimeError: actuator jammed" in err
     status = json.loads((run_dir / "status.json").read_text())
     assert status["status"] == "failed" and "actuator jammed" in status["error"] and status["step"] == 119
-    monkeypatch.syspath_prepend(str(plugin_site))  # the checkpoint pickles the plugin env
-    payload, meta = ckpt.load_checkpoint(run_dir / ckpt.FILENAME)
-    assert meta["step"] == 100 and payload["env"].unwrapped.total == 100
+    payload, meta = ckpt.load_checkpoint(run_dir / ckpt.FILENAME)  # the plugin env's attributes are plain data
+    assert meta["step"] == 100 and payload["env"]["layers"][-1]["state"]["total"] == 100
     rows = read_csv(run_dir / "episodes.csv")
     assert [r["step"] for r in rows] == ["30", "60", "90"]
     assert no_temp_files(run_dir)

@@ -6,7 +6,9 @@ turns a tree into a JSON-able document and a dict of numpy arrays (stored
 as an ``.npz`` read with ``allow_pickle=False``); :func:`decode` builds the
 tree back.  Loading never runs code from the file: the JSON parser and
 numpy's array reader only make data, and the only classes ever built are
-those of an explicit allow-list (:func:`state_class`, :data:`BUILTIN_CLASSES`),
+those of an explicit allow-list (:data:`BUILTIN_CLASSES`, the classes
+registered as metrics, update rules or agents, and those decorated with
+:func:`state_class`),
 through ``cls.__new__(cls)`` and then ``__setstate__(state)`` or
 ``__dict__.update(state)`` with the decoded state.
 
@@ -141,19 +143,35 @@ def _builtin_names() -> dict[str, str]:
 _BUILTIN = _builtin_names()
 
 
+def _registered_components() -> dict[str, type]:
+    """The classes registered as metrics, update rules or agents (plugins' entry points included), by name."""
+    from ibrl.core.registry import AGENTS, METRICS, UPDATES
+
+    found = {}
+    for registry in (METRICS, UPDATES, AGENTS):
+        for obj in registry.load_all().values():
+            if isinstance(obj, type):
+                found[_name(obj)] = obj
+    return found
+
+
 def is_state_class(cls: type) -> bool:
-    """Whether instances of ``cls`` may go into a state file."""
-    name = _name(cls)
-    return _REGISTERED.get(name) is cls or (name in _BUILTIN and _resolve(name) is cls)
+    """Whether instances of ``cls`` may go into a state file (see :func:`decode` for the allow-list)."""
+    return _resolve(_name(cls)) is cls
 
 
 def _resolve(name: str) -> type | None:
-    """The allow-listed class called ``name`` (``module.qualname``), or None: never imports anything else."""
+    """The allow-listed class called ``name`` (``module.qualname``), or None: never imports anything else.
+
+    The allow-list: :data:`BUILTIN_CLASSES`, classes decorated with
+    :func:`state_class`, and the classes registered as metrics, update
+    rules or agents (``ibrl.core.registry``, plugins' entry points included).
+    """
     if name in _REGISTERED:
         return _REGISTERED[name]
     spec = _BUILTIN.get(name)
     if spec is None:
-        return None
+        return _registered_components().get(name)
     module, qualname = spec.split(":")
     obj: Any = importlib.import_module(module)
     for part in qualname.split("."):
@@ -253,8 +271,9 @@ class _Encoder:
         if not is_state_class(t):
             raise StateError(
                 f"{path}: a {_name(t)} cannot go into a state file: its class is not allow-listed (an ibrl "
-                "component lists it in ibrl.core.state_io.BUILTIN_CLASSES, a plugin decorates it with "
-                "@ibrl.core.state_io.state_class; a cache of a foreign object is dropped in __getstate__)")
+                "component lists it in ibrl.core.state_io.BUILTIN_CLASSES; a plugin registers it as a metric, "
+                "update rule or agent, or decorates it with @ibrl.core.state_io.state_class; a cache of a foreign "
+                "object is dropped in __getstate__)")
         if isinstance(obj, tuple):  # a NamedTuple
             node = self._remember(obj, {"$": "namedtuple", "class": _name(t), "items": None})
             node["items"] = [self(v, f"{path}[{i}]") for i, v in enumerate(obj)]

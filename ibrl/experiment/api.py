@@ -98,10 +98,14 @@ def train(agent: Any, env: Any, steps: int, *, arbiter: Arbiter | None = None, e
 def load_agent(path) -> Any:
     """The agent stored at ``path``: an agent file (``agent.save``), a run's ``checkpoint.ckpt``, or a run directory.
 
+    Both kinds are JSON + arrays; loading never runs code from the file.
+
     Raises
     ------
     ChainFormatError
-        Naming the file, if it is missing, truncated, corrupted or neither kind.
+        Naming the file, if it is missing, truncated, corrupted, neither kind,
+        written by an older ibrl (a pickle: refused unread) or names a class
+        outside the allow-list of :mod:`ibrl.core.state_io`.
     """
     from ibrl.agents.base import AGENT_KIND, load_agent_file
 
@@ -143,10 +147,14 @@ class LoadedRun:
 def load_run(run_dir) -> LoadedRun:
     """The trained agent, config and state of the ``ibrl`` run in ``run_dir`` (from its ``checkpoint.ckpt``).
 
+    Loading never runs code from the file; :meth:`LoadedRun.make_env` builds
+    the env from the run's config.
+
     Raises
     ------
     ChainFormatError
-        Naming the file, if the checkpoint is missing, truncated or corrupted.
+        Naming the file, if the checkpoint is missing, truncated, corrupted,
+        written by an older ibrl (a pickle: refused unread) or not valid.
     """
     run_dir = Path(run_dir)
     payload, _meta = ckpt.load_checkpoint(run_dir / ckpt.FILENAME)

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from ibrl.core.persistence import atomic_write_text
 from ibrl.experiment.build import build_agent, build_arbiter, build_env
 from ibrl.experiment.callbacks import ProgressBar, ProgressLog
+from ibrl.experiment.checkpoint import restore_env
 from ibrl.experiment.errors import Interrupted
 from ibrl.experiment.evaluation import EvalSettings
 from ibrl.experiment.logs import write_json
@@ -80,13 +81,10 @@ class Run:
             agent = build_agent(cfg.agent, env, cfg.seed)
             arbiter = build_arbiter(cfg.arbiter)
             state = None
-        else:
-            agent, arbiter, state, env = (checkpoint["agent"], checkpoint["arbiter"], checkpoint["state"],
-                                          checkpoint["env"])
-            if env is None:  # the env could not be pickled: fresh env, same RNG, fresh episode
-                env = build_env(cfg.env)
-                if checkpoint.get("env_rng_state") is not None:
-                    env.unwrapped.np_random.bit_generator.state = checkpoint["env_rng_state"]
+        else:  # the env from the config, its dynamic state from the checkpoint (ibrl.experiment.checkpoint)
+            agent, arbiter, state = checkpoint["agent"], checkpoint["arbiter"], checkpoint["state"]
+            env = build_env(cfg.env)
+            if not restore_env(env, checkpoint["env"]):  # only its RNG: same generator, fresh episode
                 state.env_seeded = True
                 if state.in_episode:
                     log.warning("resuming at a fresh episode: the env could not be checkpointed mid-episode")

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import math
 import operator
+from array import array
 from typing import Any, Mapping
 
 import gymnasium
@@ -161,6 +162,8 @@ class KheperaLightEnv(gymnasium.Env):
         self._orientation = 0
         self._steps = 0
         self._ready = False
+        self._start_xy: tuple[float, float] | None = None
+        self._moves = array("d")
 
     # ------------------------------------------------------------ properties
     @property
@@ -186,6 +189,7 @@ class KheperaLightEnv(gymnasium.Env):
         # A fresh space per episode: no contact cache carries over, so a seed fixes the episode.
         self._physics = RobotPhysics(self.layout, self.substeps)
         self._physics.place(x, y)
+        self._start_xy, self._moves = (x, y), array("d")  # the episode's replay record (get_dynamic_state)
         self._x, self._y, self._orientation = x, y, o
         self._steps = 0
         self._ready = True
@@ -203,7 +207,9 @@ class KheperaLightEnv(gymnasium.Env):
                 length, drift = self.np_random.normal(size=2) * self.motor_noise
                 c, s = math.cos(drift), math.sin(drift)
                 dx, dy = (1.0 + length) * (c * dx - s * dy), (1.0 + length) * (s * dx + c * dy)
-            collided = self._physics.move(float(dx), float(dy))
+            dx, dy = float(dx), float(dy)
+            self._moves.extend((dx, dy))
+            collided = self._physics.move(dx, dy)
             self._x, self._y = self._physics.position
         elif a == TURN_RIGHT:
             self._orientation = (self._orientation - 1) % 4
@@ -220,6 +226,50 @@ class KheperaLightEnv(gymnasium.Env):
         from ibrl.envs.khepera.render import render_rgb
 
         return render_rgb(self.layout, self._x, self._y, self._orientation, self._sensors, self._ray)
+
+    # --------------------------------------------------------------- resume
+    def get_dynamic_state(self) -> dict:
+        """What changes while the robot runs, as plain data (a run checkpoint stores it, never the room).
+
+        The pose, the step counter, the last ray distances (for ``render``),
+        ``np_random``, and the episode's start position and forward moves
+        (two float64 per forward step).  pymunk's space cannot be read out
+        exactly (its broad-phase tree and contact order shape the next
+        contact to the last bit), so :meth:`set_dynamic_state` rebuilds the
+        room from the env's arguments and replays the moves into a fresh
+        space, which reproduces it bit for bit.
+        """
+        return {
+            "x": self._x, "y": self._y, "orientation": self._orientation, "steps": self._steps,
+            "ready": self._ready, "ray": self._ray,
+            "np_random": self._np_random, "np_random_seed": self._np_random_seed,
+            "start": self._start_xy, "moves": self._moves,
+        }
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` (this env built with the same arguments).
+
+        Raises ConfigError if the replayed moves do not end at the stored
+        position (the state comes from a different room or physics).
+        """
+        self._x, self._y = float(state["x"]), float(state["y"])
+        self._orientation, self._steps = int(state["orientation"]), int(state["steps"])
+        self._ready, self._ray = bool(state["ready"]), state["ray"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self._start_xy = None if state["start"] is None else (float(state["start"][0]), float(state["start"][1]))
+        self._moves = array("d", state["moves"])
+        self._physics = None
+        if self._start_xy is not None:
+            physics = RobotPhysics(self.layout, self.substeps)
+            physics.place(*self._start_xy)
+            moves = self._moves
+            for i in range(0, len(moves), 2):
+                physics.move(moves[i], moves[i + 1])
+            if physics.position != (self._x, self._y):
+                raise ConfigError(f"KheperaLightEnv.set_dynamic_state: replaying the episode's moves ends at "
+                                  f"{physics.position}, not at the stored position {(self._x, self._y)}: the state "
+                                  "belongs to another room or physics")
+            self._physics = physics
 
     # ------------------------------------------------------------- internals
     def _observe(self, collided: bool):

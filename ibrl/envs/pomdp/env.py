@@ -323,6 +323,25 @@ class POMDPEnv(gym.Env):
         truncated = self._t >= self._limit
         return o, r, terminated, truncated, {"state": s2, "true_state": s2}
 
+    def get_dynamic_state(self) -> dict:
+        """What changes while the env runs, as plain data: hidden state, step, last transition, ``np_random``.
+
+        A run checkpoint stores this, never the model: the model is rebuilt
+        from the env's arguments, so :meth:`set_dynamic_state` on a fresh env
+        built with the same arguments continues bit for bit.
+        """
+        return {"state": self._state, "t": self._t, "last": self._last,
+                "np_random": self._np_random, "np_random_seed": self._np_random_seed}
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` (this env built with the same arguments)."""
+        self._state = None if state["state"] is None else int(state["state"])
+        self._t = int(state["t"])
+        self._last = None if state["last"] is None else tuple(state["last"])
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        if self._np_random is not None:
+            self._rand = self._np_random.random
+
     def render(self):
         if self.render_mode != "ansi":
             return None
