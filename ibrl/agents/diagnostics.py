@@ -30,6 +30,8 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, Hashable, Iterable, Mapping, Sequence
 
+import numpy as np
+
 from ibrl.core.errors import ObservationError
 from ibrl.core.evaluation import aggregate_neighbourhood  # noqa: F401  (re-exported: the evaluation-side summary)
 
@@ -81,12 +83,54 @@ class TrueStateStore:
         if state is not None and time_id >= oldest_held:
             states[int(time_id)] = state
 
+    def __getstate__(self) -> dict:
+        # Compact for state files: integer states (or equal-length tuples of them, as the Khepera's pose
+        # cells) as one array in time-id order, the ids as a range when they are consecutive.
+        states = self._states
+        packed = _pack_states(states) if states else None
+        if packed is None:
+            return dict(self.__dict__)
+        return {**{k: v for k, v in self.__dict__.items() if k != "_states"}, "_packed_states": packed}
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        packed = state.pop("_packed_states", None)
+        if packed is not None:
+            ids = packed["ids"]
+            ids = range(ids["first"], ids["first"] + ids["n"]) if isinstance(ids, dict) else ids.tolist()
+            values = packed["values"].tolist()
+            if packed["tuples"]:
+                values = [tuple(v) for v in values]
+            state["_states"] = dict(zip(ids, values))
+        self.__dict__.update(state)
+
     def get(self, time_id: int) -> Hashable | None:
         """The recorded true state of ``time_id``, ``None`` if unknown or evicted."""
         return self._states.get(int(time_id))
 
     def __len__(self) -> int:
         return len(self._states)
+
+
+def _pack_states(states: dict) -> dict | None:
+    """``TrueStateStore._states`` as arrays, or None when its values are not all ints / int tuples of one length."""
+    values = list(states.values())
+    if all(type(v) is int for v in values):
+        tuples = False
+    elif all(type(v) is tuple for v in values) and len({len(v) for v in values}) == 1 and \
+            all(type(x) is int for v in values for x in v):
+        tuples = True
+    else:
+        return None
+    try:
+        arr = np.array(values, dtype=np.int64)
+    except OverflowError:
+        return None
+    arr = arr.astype(np.result_type(np.min_scalar_type(arr.min()), np.min_scalar_type(arr.max())), copy=False)
+    ids = np.fromiter(states, dtype=np.int64, count=len(states))
+    if ids[-1] - ids[0] + 1 == ids.shape[0] and (ids.shape[0] < 2 or bool((np.diff(ids) == 1).all())):
+        ids = {"first": int(ids[0]), "n": int(ids.shape[0])}
+    return {"ids": ids, "values": arr, "tuples": tuples}
 
 
 def _union(ids_per_action: Iterable, scores_per_action: Iterable) -> dict[int, float]:

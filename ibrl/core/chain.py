@@ -185,6 +185,26 @@ class InstanceChain:
         return size
 
     # ------------------------------------------------------------------ size
+    def __getstate__(self) -> dict[str, Any]:
+        # Slots are written in order, so past min(end, physical_size) the buffers are zeros: a state
+        # file (and a deepcopy) keeps the written slots only, and the same layout comes back.
+        state = dict(self.__dict__)
+        used = min(self.end, self.physical_size)
+        state["_physical_size"] = self.physical_size
+        for name in COLUMNS.values():
+            state[name] = state[name][:used]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        size = int(state.pop("_physical_size"))
+        for name in COLUMNS.values():
+            written = state[name]
+            full = np.zeros((size,) + written.shape[1:], dtype=written.dtype)
+            full[: written.shape[0]] = written
+            state[name] = full
+        self.__dict__.update(state)
+
     def __len__(self) -> int:
         return self.end - self.start
 

@@ -62,6 +62,44 @@ class HardMatchMetric(HistoryMetric):
         self._dense = np.zeros(chain.physical_size, dtype=np.float64)
         self._since_sweep = 0
 
+    def __getstate__(self) -> dict:
+        # Compact for state files (and deepcopies): the index as three arrays (its keys, each key's id
+        # count, the ids in key order) instead of a growth buffer per key, and the dense scores as
+        # their nonzero entries.  __setstate__ rebuilds both exactly.
+        state = dict(self.__dict__)
+        index = state.get("_index")
+        if index is not None:
+            keys = list(index)
+            counts = np.array([n for _, n in index.values()], dtype=np.int64)
+            ids = np.concatenate([buf[:n] for buf, n in index.values()]) if keys else np.empty(0, dtype=np.int64)
+            if keys and all(type(k) is bytes for k in keys) and len({len(k) for k in keys}) == 1:
+                keys = {"width": len(keys[0]), "blob": np.frombuffer(b"".join(keys), dtype=np.uint8)}
+            state["_index"] = {"keys": keys, "counts": counts, "ids": ids}
+        dense = state.get("_dense")
+        if dense is not None:
+            slots = np.flatnonzero(dense)
+            state["_dense"] = {"size": dense.shape[0], "slots": slots, "values": dense[slots]}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        packed = state.get("_index")
+        if packed is not None:
+            keys = packed["keys"]
+            if isinstance(keys, dict):
+                blob, width = keys["blob"].tobytes(), int(keys["width"])
+                keys = [blob[i:i + width] for i in range(0, len(blob), width)]
+            ends = np.cumsum(packed["counts"])
+            ids = packed["ids"]
+            state["_index"] = {key: [ids[end - n:end].copy(), int(n)]
+                               for key, n, end in zip(keys, packed["counts"].tolist(), ends.tolist())}
+        sparse = state.get("_dense")
+        if sparse is not None:
+            dense = np.zeros(int(sparse["size"]), dtype=np.float64)
+            dense[sparse["slots"]] = sparse["values"]
+            state["_dense"] = dense
+        self.__dict__.update(state)
+
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         floor = chain.start
         if self._dense.shape[0] < chain.physical_size:

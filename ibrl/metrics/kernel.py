@@ -218,6 +218,25 @@ class RBFMetric(KernelMetric):
             k *= chain.actions_buf[si] == chain.actions_buf[st]
         return k
 
+    def __getstate__(self) -> dict:
+        # Compact for state files: the episode-start table is zeros past its last written entry.
+        state = dict(self.__dict__)
+        ep = state.get("_ep")
+        if ep is not None:
+            nonzero = np.flatnonzero(ep)
+            written = int(nonzero[-1]) + 1 if nonzero.shape[0] else 0
+            state["_ep"] = {"size": ep.shape[0], "head": ep[:written]}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        packed = state.get("_ep")
+        if isinstance(packed, dict):
+            ep = np.zeros(int(packed["size"]), dtype=np.int64)
+            ep[: packed["head"].shape[0]] = packed["head"]
+            state["_ep"] = ep
+        self.__dict__.update(state)
+
     # ------------------------------------------------------------ fast path
     def start_chain(self, chain) -> None:
         self._index = RadiusIndex(self.index_backend, self.index_min_tail, self.index_tail_factor)

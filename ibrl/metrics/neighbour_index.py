@@ -141,11 +141,18 @@ class RadiusIndex:
         return np.concatenate(parts_ids), np.concatenate(parts_sq)
 
     def __getstate__(self) -> dict:
-        # The tree is a foreign object: state files hold plain data, so it is rebuilt from the block on load.
-        return {k: v for k, v in self.__dict__.items() if k != "_tree"}
+        # The tree is a foreign object: state files hold plain data, so it is rebuilt from the block on
+        # load; the block's ids are always arange(lo, hi) (_rebuild), so only lo is kept.
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_tree", "_block_ids")}
+        ids = self._block_ids
+        state["_block_lo"] = int(ids[0]) if ids.shape[0] else self._block_hi
+        return state
 
     def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        lo = state.pop("_block_lo")
         self.__dict__.update(state)
+        self._block_ids = np.arange(lo, self._block_hi, dtype=np.int64)
         # The same points give the same tree, so queries stay bit-identical.
         self._tree = build_tree(self._block_pts, self.backend) if self._block_pts.shape[0] else None
 
