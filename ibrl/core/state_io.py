@@ -47,6 +47,7 @@ import base64
 import collections
 import importlib
 import math
+import struct
 from typing import Any, Callable
 
 import numpy as np
@@ -214,7 +215,8 @@ class _Encoder:
         if t is float:
             if math.isfinite(obj):
                 return obj
-            return {"$": "float", "value": "nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf")}
+            # NaN and infinities by their bits (a NaN's payload included), so the float comes back exactly
+            return {"$": "float", "bits": struct.pack("<d", obj).hex()}
         if t is bytes:
             return {"$": "bytes", "b64": base64.b64encode(obj).decode("ascii")}
         if t is tuple:
@@ -354,7 +356,10 @@ class _Decoder:
             except (KeyError, TypeError):
                 raise self.fail(f"reference to an unknown object {node.get('id')!r}") from None
         if tag == "float":
-            return float(node["value"]) if node.get("value") in ("nan", "inf", "-inf") else self._bad(node)
+            raw = bytes.fromhex(str(node.get("bits")))
+            if len(raw) != 8:
+                raise self.fail("bad float node")
+            return struct.unpack("<d", raw)[0]
         if tag == "bytes":
             return base64.b64decode(node["b64"], validate=True)
         if tag == "tuple":

@@ -1,0 +1,205 @@
+"""State files (ibrl.core.state_io, persistence.save_state/load_state): exact round trips, safe loading.
+
+A round trip gives back the same tree, bit for bit (NaN and -0.0 floats,
+array dtypes and bytes, generator states), with shared objects shared and
+cycles closed.  Loading never runs code from a file: a pickle whose
+``__reduce__`` would write a marker file is refused inside a valid, checksummed
+container (as an old format-1 file, as a format-2 payload, as an object array
+inside the ``.npz``), and so is a document naming a class outside the
+allow-list, which is not even imported; the marker never appears.
+"""
+
+from __future__ import annotations
+
+import array
+import collections
+import io
+import json
+import math
+import os
+import pickle
+import shlex
+import sys
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ibrl
+from ibrl.agents import make_agent
+from ibrl.agents.base import AGENT_KIND, BaseAgent
+from ibrl.core import persistence, state_io
+from ibrl.core.errors import ChainFormatError
+from ibrl.core.state_io import StateError, decode, encode
+from ibrl.experiment import checkpoint as ckpt
+
+
+def same(a, b) -> bool:
+    """Equal types and values, floats and arrays compared as bits."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, float):
+        return np.float64(a).tobytes() == np.float64(b).tobytes()
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if isinstance(a, np.generic):
+        return a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    if isinstance(a, np.random.Generator):
+        return a.bit_generator.state == b.bit_generator.state
+    if isinstance(a, dict):
+        return list(a) == list(b) and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple, collections.deque)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def round_trip(tree):
+    doc, arrays = encode(tree)
+    text = json.dumps(doc, allow_nan=False)  # the document is strict JSON
+    return decode(json.loads(text), arrays)
+
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(allow_nan=True),
+                    st.text(max_size=5), st.binary(max_size=5))
+keys = st.one_of(st.integers(-5, 5), st.text(max_size=3), st.tuples(st.integers(0, 3), st.integers(0, 3)),
+                 st.binary(max_size=3))
+arrays = st.builds(lambda dtype, n, seed: np.random.default_rng(seed).integers(-100, 100, n).astype(dtype),
+                   st.sampled_from(["int8", "int64", "float32", "float64", "bool", "uint16"]),
+                   st.integers(0, 80), st.integers(0, 10))
+trees = st.recursive(st.one_of(scalars, arrays), lambda inner: st.one_of(
+    st.lists(inner, max_size=4), st.tuples(inner, inner), st.dictionaries(keys, inner, max_size=4)), max_leaves=20)
+
+
+@settings(max_examples=200, deadline=None)
+@given(trees)
+def test_any_tree_of_data_round_trips_bit_for_bit(tree):
+    assert same(round_trip(tree), tree)
+
+
+def test_every_kind_round_trips_with_sharing_and_cycles():
+    gen = np.random.default_rng(7)
+    gen.random()
+    big = np.arange(1000.0)
+    tree = {"nan": math.nan, "-0": -0.0, "inf": -math.inf, "big": big, "again": big, "view": big[10:20],
+            "gen": gen, "set": {1, (2, 3)}, "frozen": frozenset({"a"}), "deque": collections.deque([1, 2], maxlen=3),
+            "f32": np.float32(1.25), "i8": np.int8(-3), "dtype": np.dtype("uint16"),
+            "pyarray": array.array("i", [1, -2, 3]), "bytearray": bytearray(b"\x00\xff"), (1, "k"): b"\x00",
+            "$": "a key that looks like a tag"}
+    tree["self"] = tree
+    back = round_trip(tree)
+    assert same({k: v for k, v in back.items() if k != "self"}, {k: v for k, v in tree.items() if k != "self"})
+    assert back["self"] is back and back["again"] is back["big"]
+    assert back["deque"].maxlen == 3 and back["gen"].random() == gen.random()
+
+
+def test_a_value_a_state_file_cannot_hold_is_named_by_its_path():
+    with pytest.raises(StateError, match=r"state\.env\.lock: a _thread\.lock cannot go into a state file"):
+        encode({"env": {"lock": threading.Lock()}})
+    with pytest.raises(StateError, match=r"state\[0\]: numpy arrays of dtype object"):
+        encode([np.array([object()])])
+    with pytest.raises(StateError, match=r"state\.f: .* cannot go into a state file"):
+        encode({"f": len})
+
+
+# ------------------------------------------------------------------ safe loading
+MARKER_SUFFIX = "pwned"
+
+
+class Exploit:
+    """Unpickling this runs a shell command that creates a marker file."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {shlex.quote(self.path)}",))
+
+
+def forged_files(tmp_path, kind: str):
+    """Valid containers (magic, header, checksum) whose payloads would run code if unpickled."""
+    marker = tmp_path / MARKER_SUFFIX
+    evil = pickle.dumps(Exploit(marker))
+    files = {}
+    files["v1 pickle"] = tmp_path / "v1.bin"
+    persistence.write_container(files["v1 pickle"], kind, 1, evil, {"step": 1})
+    files["v2 pickle"] = tmp_path / "v2.bin"
+    persistence.write_container(files["v2 pickle"], kind, persistence.CHECKPOINT_FORMAT_VERSION, evil, {"step": 1})
+    buf = io.BytesIO()  # an .npz whose member is a pickled object array
+    np.savez(buf, __document__=np.frombuffer(b'{"$":"array","npz":"a0"}', dtype=np.uint8),
+             a0=np.array([Exploit(marker)], dtype=object))
+    files["object array"] = tmp_path / "npz.bin"
+    persistence.write_container(files["object array"], kind, persistence.CHECKPOINT_FORMAT_VERSION, buf.getvalue())
+    doc = {"$": "object", "class": "ibrl_evil_plugin.Evil", "id": 0, "state": {"$": "dict", "id": 1, "map": {}}}
+    buf = io.BytesIO()
+    np.savez(buf, __document__=np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8))
+    files["foreign class"] = tmp_path / "class.bin"
+    persistence.write_container(files["foreign class"], kind, persistence.CHECKPOINT_FORMAT_VERSION, buf.getvalue())
+    doc = {"$": "object", "class": "posix.system", "id": 0, "state": {"$": "dict", "id": 1, "map": {}}}
+    buf = io.BytesIO()
+    np.savez(buf, __document__=np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8))
+    files["builtin function"] = tmp_path / "system.bin"
+    persistence.write_container(files["builtin function"], kind, persistence.CHECKPOINT_FORMAT_VERSION,
+                                buf.getvalue())
+    return marker, files
+
+
+REFUSALS = {
+    "v1 pickle": "was written by an older ibrl (format version 1, a pickle) and cannot be loaded safely",
+    "v2 pickle": "payload is not a valid state archive",
+    "object array": "payload is not a valid state archive",
+    "foreign class": "refused to build a 'ibrl_evil_plugin.Evil'",
+    "builtin function": "refused to build a 'posix.system'",
+}
+
+
+@pytest.mark.parametrize("loader", ["load_checkpoint", "load_run", "ibrl.load_agent", "BaseAgent.load"])
+def test_a_file_whose_payload_would_run_code_is_refused_and_nothing_runs(tmp_path, loader):
+    kind = ckpt.KIND if loader in ("load_checkpoint", "load_run") else AGENT_KIND
+    marker, files = forged_files(tmp_path, kind)
+    for what, path in files.items():
+        if loader == "load_run":
+            run_dir = tmp_path / what.replace(" ", "_")
+            run_dir.mkdir()
+            (run_dir / ckpt.FILENAME).write_bytes(path.read_bytes())
+            path, call = run_dir / ckpt.FILENAME, lambda: ibrl.load_run(run_dir)
+        elif loader == "load_checkpoint":
+            call = lambda: ckpt.load_checkpoint(path)  # noqa: E731
+        elif loader == "ibrl.load_agent":
+            call = lambda: ibrl.load_agent(path)  # noqa: E731
+        else:
+            call = lambda: BaseAgent.load(path)  # noqa: E731
+        with pytest.raises(ChainFormatError) as info:
+            call()
+        message = str(info.value)
+        assert message.startswith(f"{path}: ") and REFUSALS[what] in message, (what, message)
+        assert "\n" not in message
+        assert not marker.exists(), f"{what}: code from the file ran"
+    assert "ibrl_evil_plugin" not in sys.modules  # a class outside the allow-list is never imported
+
+
+def test_the_exploit_is_real(tmp_path):
+    """The forged payload does run code when unpickled (so the refusals above are not vacuous)."""
+    marker, _ = forged_files(tmp_path, AGENT_KIND)
+    pickle.loads(pickle.dumps(Exploit(marker)))
+    assert marker.exists()
+
+
+def test_the_allow_list_admits_registered_components_and_decorated_classes_only():
+    assert state_io.is_state_class(type(make_agent("nsm", __import__("gymnasium").spaces.Discrete(3),
+                                                   __import__("gymnasium").spaces.Discrete(2), seed=0)))
+
+    class Local:
+        pass
+
+    assert not state_io.is_state_class(Local)
+    with pytest.raises(StateError, match="its class is not allow-listed"):
+        encode(Local())
+    state_io.state_class(Local)
+    try:
+        obj = Local()
+        obj.x = [1, 2]
+        assert round_trip(obj).x == [1, 2]
+    finally:
+        state_io._REGISTERED.pop(state_io._name(Local))
