@@ -11,6 +11,7 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 
 from ibrl.core.errors import ChainFormatError
+from ibrl.core.persistence import load_state, save_chain, save_state
 from ibrl.experiment import checkpoint as ckpt
 from ibrl.experiment.app import execute
 from ibrl.experiment.loop import TIMING_KEYS, run
@@ -99,3 +100,131 @@ def test_an_env_holding_a_foreign_object_keeps_its_rng_state_and_resumes_at_an_e
     metrics = execute(make_cfg(f"resume={tmp_path}"), tmp_path / "x", [f"resume={tmp_path}"])
     assert metrics["train_steps"] == 100
     assert "fresh episode" in caplog.text
+
+
+# ------------------------------------------------------------ env dynamic state
+def same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    return type(a) is type(b) and a == b
+
+
+def through_a_file(tree, tmp_path):
+    save_state(tmp_path / "state", tree, kind="test")
+    return load_state(tmp_path / "state", kind="test")[0]
+
+
+def continues_bit_for_bit(make, actions, tmp_path, every: int, ahead: int = 12) -> int:
+    """Snapshot ``make()``'s dynamic state every ``every`` steps, restore it into a fresh env, compare ``ahead`` steps.
+
+    Returns how many snapshots were compared.
+    """
+    env = make()
+    env.reset(seed=1)
+    snapshots, outputs = {}, []
+    for t, a in enumerate(actions):
+        if t % every == 0 and t + ahead <= len(actions):
+            snapshots[t] = through_a_file(env.get_dynamic_state(), tmp_path)
+        outputs.append(env.step(int(a)))
+    for t, state in snapshots.items():
+        fresh = make()
+        fresh.set_dynamic_state(state)
+        assert same([fresh.step(int(a)) for a in actions[t:t + ahead]], outputs[t:t + ahead]), f"from step {t}"
+    return len(snapshots)
+
+
+def test_khepera_dynamic_state_continues_bit_for_bit_through_collisions_and_noise(tmp_path):
+    from ibrl.envs.khepera import KheperaLightEnv
+
+    make = lambda: KheperaLightEnv(motor_noise=0.05, sensor_noise=0.02, max_episode_steps=None)  # noqa: E731
+    actions = np.random.default_rng(0).choice(3, size=400, p=[0.8, 0.1, 0.1])
+    probe = make()
+    probe.reset(seed=1)
+    assert sum(probe.step(int(a))[4]["collision"] for a in actions) > 50  # the walk keeps touching walls
+    assert continues_bit_for_bit(make, actions, tmp_path, every=3) > 100
+    state = make().get_dynamic_state()  # before any reset: nothing to replay
+    fresh = make()
+    fresh.set_dynamic_state(state)
+    assert fresh._physics is None
+
+
+def test_khepera_refuses_a_state_from_another_room(tmp_path):
+    from ibrl.core.errors import ConfigError
+    from ibrl.envs.khepera import KheperaLightEnv
+
+    env = KheperaLightEnv(motor_noise=0.05)
+    env.reset(seed=3)
+    for _ in range(30):
+        env.step(0)
+    state = through_a_file(env.get_dynamic_state(), tmp_path)
+    with pytest.raises(ConfigError, match="replaying the episode's moves ends at"):
+        KheperaLightEnv(room="shadow", motor_noise=0.05).set_dynamic_state(state)
+
+
+def big_pomdp_file(tmp_path, n_states: int) -> str:
+    from ibrl.envs.pomdp import write_pomdp
+    from ibrl.envs.pomdp.generate import random_sparse_model
+
+    path = tmp_path / f"big{n_states}.POMDP"
+    path.write_text(write_pomdp(random_sparse_model(n_states, 5, 30, seed=0)))
+    return str(path)
+
+
+def test_pomdp_dynamic_state_continues_bit_for_bit_and_holds_no_model(tmp_path):
+    from ibrl.envs.pomdp import POMDPEnv
+
+    path = big_pomdp_file(tmp_path, 200)
+    make = lambda: POMDPEnv(path=path, max_episode_steps=0)  # noqa: E731
+    actions = np.random.default_rng(0).integers(0, 5, 300)
+    assert continues_bit_for_bit(make, actions, tmp_path, every=7) > 30
+    save_state(tmp_path / "s", make().get_dynamic_state(), kind="test")
+    assert (tmp_path / "s").stat().st_size < 2048  # a few numbers and a generator, not the model
+
+
+CHECKPOINT_SLACK = 64 * 1024  # config, run state, env state, JSON of the small components
+
+
+@pytest.mark.slow
+def test_large_generated_pomdp_resumes_exactly_from_a_small_checkpoint(tmp_path):
+    path = big_pomdp_file(tmp_path, 1000)
+    over = ["env=pomdp_file", f"env.path={path}", "agent=nsm", "arbiter=none", "train.steps=4000",
+            "train.eval_interval=2000", "train.checkpoint_interval=1000", "eval.episodes=2", "eval.max_steps=50",
+            "env.max_episode_steps=500"]
+    whole = run(make_cfg(*over), tmp_path / "whole")
+    run(make_cfg(*over, "train.stop_at=2500"), tmp_path / "split")
+    payload, _ = ckpt.load_checkpoint(tmp_path / "split" / ckpt.FILENAME)
+    agent = payload["agent"]
+    save_chain(agent.chain, tmp_path / "chain")
+    chain_bytes = (tmp_path / "chain").stat().st_size
+    checkpoint_bytes = (tmp_path / "split" / ckpt.FILENAME).stat().st_size
+    held = len(agent.chain)
+    # the bound (docs/reliability.md): the chain's own file + at most 16 bytes per held instance for the
+    # metric's index and the true-state diagnostics + a few KiB; the parsed model is not in it
+    assert checkpoint_bytes <= chain_bytes + 16 * held + CHECKPOINT_SLACK, (checkpoint_bytes, chain_bytes, held)
+    from ibrl.envs.pomdp import load_pomdp
+
+    assert load_pomdp(path).nbytes > 10 * (checkpoint_bytes - chain_bytes)  # what a pickled env would carry
+    resumed = execute(make_cfg(f"resume={tmp_path / 'split'}"), tmp_path / "x", [f"resume={tmp_path / 'split'}"])
+    assert {k: v for k, v in resumed.items() if k not in TIMING_KEYS} == \
+        {k: v for k, v in whole.items() if k not in TIMING_KEYS}
+    for name in ("episodes.csv", "evaluations.csv"):
+        assert (tmp_path / "split" / name).read_text() == (tmp_path / "whole" / name).read_text()
+
+
+def test_a_checkpoint_of_an_older_ibrl_is_refused_with_one_line(tmp_path):
+    import pickle
+
+    from ibrl.core.persistence import write_container
+
+    run(make_cfg("env=tiger", "agent=nsm", "arbiter=none", "train.steps=60", "train.eval_interval=0",
+                 "eval.episodes=1", "train.stop_at=30"), tmp_path)
+    path = tmp_path / ckpt.FILENAME
+    write_container(path, ckpt.KIND, 1, pickle.dumps({"config": {}}), {"step": 30})
+    with pytest.raises(ChainFormatError) as info:
+        execute(make_cfg(f"resume={tmp_path}"), tmp_path / "x", [f"resume={tmp_path}"])
+    assert str(info.value) == (f"{path}: this {ckpt.KIND} was written by an older ibrl (format version 1, a pickle) "
+                               "and cannot be loaded safely; this ibrl reads version 2 (JSON + arrays) only")
