@@ -46,8 +46,8 @@ class ECTable:
     ``[0, block_n)``; rows written since (new or overwritten) are *dirty*
     and, with the rows past the snapshot, scanned by brute force, so
     :meth:`knn` is exact: the clean rows' ``k`` nearest are among the tree's
-    ``k + dirty`` nearest.  Stored for pickling with plain arrays (the tree
-    pickles too).
+    ``k + dirty`` nearest.  A state file holds the arrays, not the tree,
+    which ``__setstate__`` rebuilds on the same points.
     """
 
     def __init__(self, dim: int, capacity: int, backend: str = "scipy", min_tail: int = 64, tail_factor: float = 4.0):
