@@ -14,11 +14,17 @@ shipped problems and the large one beside ``CartPole-v1``, all in this
 process, each through ``gymnasium.make`` (with its default wrappers) and
 unwrapped (target: the large problem >= 1x CartPole).  Random actions are
 drawn beforehand so only ``step`` (and ``reset`` at episode ends) is timed.
+Last, run checkpoints on the large problem read from its file: each preset
+agent trained ``--ckpt-steps`` steps (seed 0), its checkpoint's bytes beside
+the chain's own file (``save_chain``) and what a pickle of the env (the old
+checkpoint's env part) would add (target: checkpoint <= chain + 1 MiB).
 """
 
 from __future__ import annotations
 
 import argparse
+import pickle
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
@@ -98,11 +104,38 @@ def big_problem(n_states: int, repeat: int):
     return model, info
 
 
+def checkpoint_table(model, steps: int) -> list[tuple[str, int, int, int, int]]:
+    """Per preset: (agent, held instances, chain file bytes, checkpoint bytes, pickled env bytes)."""
+    from ibrl.agents import make_agent
+    from ibrl.agents.presets import PRESETS
+    from ibrl.core.persistence import save_chain
+    from ibrl.experiment import checkpoint as ckpt
+    from ibrl.experiment.training import TrainingLoop
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        problem = Path(tmp) / "big.POMDP"
+        problem.write_text(write_pomdp(model))
+        env = gym.make("ibrl/POMDP-v0", path=str(problem))
+        env_pickle = len(pickle.dumps(env, protocol=pickle.HIGHEST_PROTOCOL))
+        for name in PRESETS:
+            agent = make_agent(name, env.observation_space, env.action_space, seed=0)
+            loop = TrainingLoop(agent, env, steps, seed=0, handle_signals=False)
+            loop.run()
+            save_chain(agent.chain, Path(tmp) / "chain")
+            ckpt.save_checkpoint(Path(tmp) / "ckpt", config={"env": {"path": str(problem)}}, agent=agent, env=env,
+                                 arbiter=loop.arbiter, state=loop.state)
+            rows.append((name, len(agent.chain), (Path(tmp) / "chain").stat().st_size,
+                         (Path(tmp) / "ckpt").stat().st_size, env_pickle))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--states", type=int, default=1000, help="states of the generated large problem")
+    ap.add_argument("--ckpt-steps", type=int, default=20_000, help="training steps before the checkpoint")
     args = ap.parse_args()
 
     if not REFERENCE.is_dir():
@@ -137,6 +170,16 @@ def main() -> None:
     base = results["CartPole-v1"][0]
     for env_id, (m, u) in results.items():
         print(f"| {env_id:<22} | {m:>12,.0f} | {u:>12,.0f} | {m / base:>17.2f} |")
+
+    print(f"\nrun checkpoints on the generated {args.states}-state problem ({args.ckpt_steps:,} training steps, "
+          "seed 0; KiB)")
+    print(f"| {'agent':<8} | {'instances':>9} | {'chain file':>10} | {'checkpoint':>10} | {'ckpt - chain':>12} | "
+          f"{'target':>8} | {'pickled env':>11} |")
+    print(f"|{'-' * 10}|{'-' * 11}|{'-' * 12}|{'-' * 12}|{'-' * 14}|{'-' * 10}|{'-' * 13}|")
+    for name, held, chain, ck, env_pickle in checkpoint_table(big, args.ckpt_steps):
+        ok = "ok" if ck <= chain + 2**20 else "MISSED"
+        print(f"| {name:<8} | {held:>9,} | {chain / 1024:>10,.0f} | {ck / 1024:>10,.0f} | "
+              f"{(ck - chain) / 1024:>12,.0f} | {ok + ' 1 MiB':>8} | {env_pickle / 1024:>11,.0f} |")
 
 
 if __name__ == "__main__":

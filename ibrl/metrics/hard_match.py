@@ -63,18 +63,15 @@ class HardMatchMetric(HistoryMetric):
         self._since_sweep = 0
 
     def __getstate__(self) -> dict:
-        # Compact for state files (and deepcopies): the index as three arrays (its keys, each key's id
-        # count, the ids in key order) instead of a growth buffer per key, and the dense scores as
-        # their nonzero entries.  __setstate__ rebuilds both exactly.
+        # Compact for state files (and deepcopies): the index as arrays (its keys column by column, each
+        # key's id count, the ids in key order) instead of a growth buffer per key, and the dense scores
+        # as their nonzero entries.  __setstate__ rebuilds both exactly.
         state = dict(self.__dict__)
         index = state.get("_index")
         if index is not None:
-            keys = list(index)
             counts = np.array([n for _, n in index.values()], dtype=np.int64)
-            ids = np.concatenate([buf[:n] for buf, n in index.values()]) if keys else np.empty(0, dtype=np.int64)
-            if keys and all(type(k) is bytes for k in keys) and len({len(k) for k in keys}) == 1:
-                keys = {"width": len(keys[0]), "blob": np.frombuffer(b"".join(keys), dtype=np.uint8)}
-            state["_index"] = {"keys": keys, "counts": counts, "ids": ids}
+            ids = np.concatenate([buf[:n] for buf, n in index.values()]) if index else np.empty(0, dtype=np.int64)
+            state["_index"] = {"keys": _pack_keys(list(index)), "counts": _narrow(counts), "ids": _narrow(ids)}
         dense = state.get("_dense")
         if dense is not None:
             slots = np.flatnonzero(dense)
@@ -85,14 +82,11 @@ class HardMatchMetric(HistoryMetric):
         state = dict(state)
         packed = state.get("_index")
         if packed is not None:
-            keys = packed["keys"]
-            if isinstance(keys, dict):
-                blob, width = keys["blob"].tobytes(), int(keys["width"])
-                keys = [blob[i:i + width] for i in range(0, len(blob), width)]
-            ends = np.cumsum(packed["counts"])
-            ids = packed["ids"]
-            state["_index"] = {key: [ids[end - n:end].copy(), int(n)]
-                               for key, n, end in zip(keys, packed["counts"].tolist(), ends.tolist())}
+            counts = packed["counts"].astype(np.int64)
+            ids = packed["ids"].astype(np.int64)
+            ends = np.cumsum(counts).tolist()
+            state["_index"] = {key: [ids[end - n:end].copy(), n]
+                               for key, n, end in zip(_unpack_keys(packed["keys"]), counts.tolist(), ends)}
         sparse = state.get("_dense")
         if sparse is not None:
             dense = np.zeros(int(sparse["size"]), dtype=np.float64)
@@ -299,6 +293,57 @@ def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Nei
     ids = np.array(ids, dtype=np.int64)
     scores = np.array(scores, dtype=np.float64)
     return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
+
+
+def _narrow(ints: np.ndarray) -> np.ndarray:
+    """``ints`` (int64) in the smallest integer dtype that holds them (for state files)."""
+    if ints.shape[0] == 0:
+        return ints
+    return ints.astype(np.result_type(np.min_scalar_type(int(ints.min())), np.min_scalar_type(int(ints.max()))))
+
+
+def _pack_column(values: list):
+    """One position of the index keys as an array: ints, floats, equal-width bytes or equal-length int tuples."""
+    first = type(values[0])
+    if first is int and all(type(v) is int for v in values):
+        return {"kind": "int", "data": _narrow(np.array(values, dtype=np.int64))}
+    if first is float and all(type(v) is float for v in values):
+        return {"kind": "float", "data": np.array(values, dtype=np.float64)}
+    if first is bytes and all(type(v) is bytes for v in values) and len({len(v) for v in values}) == 1:
+        return {"kind": "bytes", "width": len(values[0]), "data": np.frombuffer(b"".join(values), dtype=np.uint8)}
+    if first is tuple and all(type(v) is tuple for v in values) and len({len(v) for v in values}) == 1 and \
+            all(type(x) is int for v in values for x in v):
+        return {"kind": "int_tuple", "width": len(values[0]),
+                "data": _narrow(np.array(values, dtype=np.int64).reshape(-1))}
+    return None
+
+
+def _pack_keys(keys: list):
+    """The index keys (tuples of one shape, as :meth:`HardMatchMetric.key` makes them) column by column, else as is."""
+    if keys and all(type(k) is tuple for k in keys) and len({len(k) for k in keys}) == 1:
+        columns = [_pack_column([k[i] for k in keys]) for i in range(len(keys[0]))]
+        if all(c is not None for c in columns):
+            return {"n": len(keys), "columns": columns}
+    return keys
+
+
+def _unpack_keys(packed) -> list:
+    if isinstance(packed, list):
+        return packed
+    columns = []
+    for c in packed["columns"]:
+        data = c["data"]
+        if c["kind"] == "int":
+            columns.append(data.astype(np.int64).tolist())
+        elif c["kind"] == "float":
+            columns.append(data.tolist())
+        elif c["kind"] == "bytes":
+            blob, w = data.tobytes(), int(c["width"])
+            columns.append([blob[i:i + w] for i in range(0, len(blob), w)])
+        else:
+            rows = data.astype(np.int64).reshape(-1, int(c["width"])).tolist()
+            columns.append([tuple(r) for r in rows])
+    return list(zip(*columns)) if columns else [() for _ in range(int(packed["n"]))]
 
 
 class NSMMetric(HardMatchMetric):

@@ -220,12 +220,17 @@ class RBFMetric(KernelMetric):
 
     def __getstate__(self) -> dict:
         # Compact for state files: the episode-start table is zeros past its last written entry.
+        # (The radius index keeps its block of points: it cannot re-read ids evicted since its build.)
         state = dict(self.__dict__)
         ep = state.get("_ep")
         if ep is not None:
             nonzero = np.flatnonzero(ep)
             written = int(nonzero[-1]) + 1 if nonzero.shape[0] else 0
-            state["_ep"] = {"size": ep.shape[0], "head": ep[:written]}
+            head = ep[:written]
+            if written:  # in the smallest integer dtype that holds it
+                head = head.astype(np.result_type(np.min_scalar_type(int(head.min())),
+                                                  np.min_scalar_type(int(head.max()))))
+            state["_ep"] = {"size": ep.shape[0], "head": head}
         return state
 
     def __setstate__(self, state: dict) -> None:
