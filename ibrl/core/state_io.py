@@ -144,35 +144,49 @@ def _builtin_names() -> dict[str, str]:
 _BUILTIN = _builtin_names()
 
 
-def _registered_components() -> dict[str, type]:
-    """The classes registered as metrics, update rules or agents (plugins' entry points included), by name."""
+def _registered_components(load: bool, rediscover: bool = False) -> dict[str, type]:
+    """The classes registered as metrics, update rules or agents, by name.
+
+    ``load=False``: only those already imported (saving: an object's class
+    is loaded already); ``load=True`` imports the plugins' entry points too,
+    and ``rediscover`` first looks for entry points again (a plugin put on
+    ``sys.path`` since the registries first looked).
+    """
     from ibrl.core.registry import AGENTS, METRICS, UPDATES
 
     found = {}
     for registry in (METRICS, UPDATES, AGENTS):
-        for obj in registry.load_all().values():
+        if rediscover:
+            registry.refresh()
+        items = registry.load_all() if load else dict(registry._items)  # noqa: SLF001  (core's own registry)
+        for obj in items.values():
             if isinstance(obj, type):
                 found[_name(obj)] = obj
     return found
 
 
 def is_state_class(cls: type) -> bool:
-    """Whether instances of ``cls`` may go into a state file (see :func:`decode` for the allow-list)."""
-    return _resolve(_name(cls)) is cls
+    """Whether instances of ``cls`` may go into a state file (see :func:`_resolve` for the allow-list)."""
+    return _resolve(_name(cls), load=False) is cls
 
 
-def _resolve(name: str) -> type | None:
+def _resolve(name: str, load: bool = True) -> type | None:
     """The allow-listed class called ``name`` (``module.qualname``), or None: never imports anything else.
 
     The allow-list: :data:`BUILTIN_CLASSES`, classes decorated with
     :func:`state_class`, and the classes registered as metrics, update
-    rules or agents (``ibrl.core.registry``, plugins' entry points included).
+    rules or agents (``ibrl.core.registry``, plugins' entry points included
+    when ``load``).
     """
     if name in _REGISTERED:
         return _REGISTERED[name]
     spec = _BUILTIN.get(name)
     if spec is None:
-        return _registered_components().get(name)
+        cls = _registered_components(load=False).get(name)
+        if cls is None and load:
+            cls = _registered_components(load=True).get(name) or \
+                _registered_components(load=True, rediscover=True).get(name)
+        return cls
     module, qualname = spec.split(":")
     obj: Any = importlib.import_module(module)
     for part in qualname.split("."):
