@@ -158,3 +158,19 @@ def test_mfec_tree_is_rebuilt_exactly_with_dirty_rows_and_ties(tmp_path):
             rows2, sq2 = back.knn(key, k)
             assert rows.tolist() == rows2.tolist() and sq.tobytes() == sq2.tobytes()
     assert (back._block_n, back._n_dirty) == rebuilds  # the queries ran on the rebuilt tree, not a newer one
+
+
+@pytest.mark.parametrize("keys", [
+    [(-1, b"\x06", 0.0), (2, b"\x01", -1.0), (1, b"\x1b", -0.0)],  # NSM: action, features, reward
+    [(0, ()), (1, ())],  # WNNM without global features
+    [(0, (1, 2)), (2, (3, -4))],  # WNNM: action, global features
+    [(0, (1, 2), 0.5), (2, (3, 4), 1.5)],
+    [(0, b"ab"), (1, b"c")],  # bytes of different widths: kept as a list
+    [],
+])
+def test_hard_match_index_keys_pack_and_unpack_exactly(keys):
+    from ibrl.metrics.hard_match import _pack_keys, _unpack_keys
+
+    back = _unpack_keys(_pack_keys(keys))
+    assert back == keys and [tuple(map(type, k)) for k in back] == [tuple(map(type, k)) for k in keys]
+    assert [str(k) for k in back] == [str(k) for k in keys]  # -0.0 stays -0.0

@@ -341,7 +341,7 @@ def _unpack_keys(packed) -> list:
             blob, w = data.tobytes(), int(c["width"])
             columns.append([blob[i:i + w] for i in range(0, len(blob), w)])
         else:
-            rows = data.astype(np.int64).reshape(-1, int(c["width"])).tolist()
+            rows = data.astype(np.int64).reshape(int(packed["n"]), int(c["width"])).tolist()
             columns.append([tuple(r) for r in rows])
     return list(zip(*columns)) if columns else [() for _ in range(int(packed["n"]))]
 
