@@ -228,3 +228,24 @@ def test_a_checkpoint_of_an_older_ibrl_is_refused_with_one_line(tmp_path):
         execute(make_cfg(f"resume={tmp_path}"), tmp_path / "x", [f"resume={tmp_path}"])
     assert str(info.value) == (f"{path}: this {ckpt.KIND} was written by an older ibrl (format version 1, a pickle) "
                                "and cannot be loaded safely; this ibrl reads version 2 (JSON + arrays) only")
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "FrozenLake-v1"])
+def test_a_plain_data_gymnasium_env_is_restored_exactly_with_its_wrappers(tmp_path, env_id):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    state = through_a_file(ckpt.env_state(env), tmp_path)
+    assert state["exact"] and [layer["class"] for layer in state["layers"]][0] == "TimeLimit"
+    fresh = gym.make(env_id)
+    assert ckpt.restore_env(fresh, state)
+    assert fresh.action_space.sample() == env.action_space.sample()  # the action space's generator travelled
+    for _ in range(40):
+        a = env.action_space.sample()
+        assert fresh.action_space.sample() == a
+        first, second = env.step(a), fresh.step(a)
+        assert same(list(first[:4]), list(second[:4]))
+        if first[2] or first[3]:
+            break
