@@ -127,7 +127,7 @@ def test_agent_diagnostics_match_brute_force_under_eviction(name):
         assert got["purity"] == pytest.approx(purity, nan_ok=True)
         with_neighbours += n > 0
     assert with_neighbours > 300
-    # the store travels with the agent (checkpoints pickle it)
+    # the store travels with the agent (in checkpoints, deep copies and pickles)
     clone = pickle.loads(pickle.dumps(agent))
     assert clone.neighbourhood_diagnostics() == pytest.approx(agent.neighbourhood_diagnostics(), nan_ok=True)
     assert all(clone.true_states.get(t) == agent.true_states.get(t) for t in range(chain.end))

@@ -203,3 +203,19 @@ def test_the_allow_list_admits_registered_components_and_decorated_classes_only(
         assert round_trip(obj).x == [1, 2]
     finally:
         state_io._REGISTERED.pop(state_io._name(Local))
+
+
+@pytest.mark.parametrize("document", [
+    '{"$":"tuple","items":' * 5000 + "[]" + "}" * 5000,  # deeper than the decoder recurses
+    "[" * 100_000 + "]" * 100_000,  # deeper than the JSON parser recurses
+    '{"$":"object","class":"ibrl.agents.instance.InstanceAgent","state":[1]}',  # a state that is not a dict
+    '{"$":"array","npz":"a9"}',  # a missing array
+    '{"$":"generator","bit_generator":"PCG64","state":{"$":"dict","map":{"x":1}}}',
+])
+def test_a_malformed_document_is_refused_with_a_format_error(tmp_path, document):
+    buf = io.BytesIO()
+    np.savez(buf, __document__=np.frombuffer(document.encode(), dtype=np.uint8))
+    path = tmp_path / "bad"
+    persistence.write_container(path, "test", persistence.CHECKPOINT_FORMAT_VERSION, buf.getvalue())
+    with pytest.raises(ChainFormatError, match=f"^{path}: "):
+        persistence.load_state(path, kind="test")

@@ -212,8 +212,4 @@ def load_state(path, kind: str = "checkpoint") -> tuple[Any, dict]:
         document = json.loads(raw.tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ChainFormatError(f"{path}: corrupted state document: {exc}") from None
-    try:
-        tree = state_io.decode(document, arrays, where=str(path))
-    except RecursionError:
-        raise ChainFormatError(f"{path}: the state document is nested too deeply") from None
-    return tree, header["meta"]
+    return state_io.decode(document, arrays, where=str(path)), header["meta"]

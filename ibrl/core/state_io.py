@@ -253,7 +253,7 @@ class _Encoder:
             return node
         if t is dict:
             if all(type(k) is str for k in obj) and "$" not in obj:
-                return self._plain_dict(obj, path)
+                return self._str_dict(obj, path)
             node = self._remember(obj, {"$": "dict", "items": None})
             node["items"] = [[self(k, f"{path}{{key}}"), self(v, f"{path}[{k!r}]")] for k, v in obj.items()]
             return node
@@ -305,8 +305,8 @@ class _Encoder:
         node["state"] = self(state, f"{path}")
         return node
 
-    def _plain_dict(self, obj: dict, path: str) -> dict:
-        # remembered like any dict; the memo id goes in a side table since a plain dict has no room for it
+    def _str_dict(self, obj: dict, path: str) -> dict:
+        # str keys: a JSON object of the values ("map"), remembered like any dict
         node_id = len(self.memo)
         self.memo[id(obj)] = node_id
         self.keep.append(obj)
@@ -484,5 +484,7 @@ def decode(document: Any, arrays: Callable[[str], np.ndarray] | dict[str, np.nda
         return _Decoder(get, where)(document)
     except ChainFormatError:
         raise
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+    except RecursionError:
+        raise ChainFormatError(f"{where}: the state document is nested too deeply") from None
+    except Exception as exc:  # a forged document an allow-listed class's __setstate__ chokes on, a bad field
         raise ChainFormatError(f"{where}: malformed state document ({type(exc).__name__}: {exc})") from None
