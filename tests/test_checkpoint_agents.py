@@ -126,9 +126,7 @@ def test_phototaxis_agent_and_the_reflex_arbiter_round_trip(tmp_path):
     from ibrl.envs.khepera.behaviours import Phototaxis, ReflexAvoidance
 
     env = khepera()
-    agent = make_agent("phototaxis", env.observation_space, env.action_space, behaviour=Phototaxis()) \
-        if "phototaxis" in ibrl.agents.AGENTS.names() else \
-        ibrl.agents.BehaviourAgent(env.observation_space, env.action_space, behaviour=Phototaxis())
+    agent = ibrl.agents.BehaviourAgent(env.observation_space, env.action_space, behaviour=Phototaxis())
     check_round_trip(agent, env, tmp_path)
     arbiter = Arbiter([ReflexAvoidance()], reflex_penalty=-1.0)
     arbiter.activations["reflex"] = 7

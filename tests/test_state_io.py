@@ -22,6 +22,7 @@ import shlex
 import sys
 import threading
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -187,8 +188,8 @@ def test_the_exploit_is_real(tmp_path):
 
 
 def test_the_allow_list_admits_registered_components_and_decorated_classes_only():
-    assert state_io.is_state_class(type(make_agent("nsm", __import__("gymnasium").spaces.Discrete(3),
-                                                   __import__("gymnasium").spaces.Discrete(2), seed=0)))
+    assert state_io.is_state_class(type(make_agent("nsm", gym.spaces.Discrete(3), gym.spaces.Discrete(2), seed=0)))
+    assert state_io.is_state_class(gym.spaces.Box) and not state_io.is_state_class(threading.Thread)
 
     class Local:
         pass
