@@ -110,7 +110,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--ref-steps", type=int, default=5)
-    parser.add_argument("--backend", default="scipy", choices=["scipy", "sklearn"])
+    parser.add_argument("--backend", default="auto", choices=["auto", "numba", "scipy", "sklearn"])
     args = parser.parse_args()
     total = max(args.sizes) + args.steps + args.ref_steps + 10
     space, stream = cartpole_stream(total)

@@ -37,7 +37,7 @@ def _feed(chain, item):
 
 def _metric(params, backend):
     m = _reference(params)
-    m.index_backend, m.index_min_tail, m.index_tail_factor = backend, 4, 1.0  # rebuild often
+    m.index_backend, m.index_tail, m.index_growth = backend, 4, 1.0  # build and merge blocks often
     return m
 
 
@@ -85,11 +85,11 @@ def test_radius_index_matches_brute_force_across_rebuilds_and_a_moving_floor():
     rng = np.random.default_rng(3)
     points = rng.normal(size=(600, 3))
     for backend in BACKENDS:
-        index = RadiusIndex(backend, min_tail=8, tail_factor=1.0)
+        index = RadiusIndex(backend, tail=8, growth=1.0)
         for hi in range(1, 600, 7):
             lo = max(0, hi - 250)
             x = rng.normal(size=3)
-            ids, sq = index.query(lambda ids: points[ids], x, 0.8, lo, hi)
+            ids, sq = index.query(lambda a, b: points[a:b], x, 0.8, lo, hi)
             want = np.arange(lo, hi)[sq_dist(points[lo:hi], x) <= 0.64]
             assert ids.tolist() == want.tolist()
             assert np.array_equal(sq, sq_dist(points[want], x))

@@ -26,7 +26,7 @@ def _brute_knn(keys, key, k):
        backend=st.sampled_from(BACKENDS))
 def test_table_knn_equals_brute_force_with_writes_and_evictions(seed, dim, capacity, k, backend):
     rng = np.random.default_rng(seed)
-    table = ECTable(dim, capacity, backend=backend, min_tail=3, tail_factor=1.0)
+    table = ECTable(dim, capacity, backend=backend, tail=3, growth=1.0)
     pool = rng.normal(size=(40, dim))  # a finite pool, so exact hits (max updates) happen too
     stored: dict[bytes, float] = {}
     for clock in range(1, 200):

@@ -21,8 +21,9 @@ robust standard deviations by ``obs_scale``, see
 :class:`ibrl.core.encoders.ScalingEncoder`), or, when the observation has
 more than ``projection_above`` features, a fixed Gaussian random projection
 to ``projection_dim`` (seeded by ``seed``).  Neighbours come from a
-:class:`ECTable`'s k-d tree (:mod:`ibrl.metrics.neighbour_index`), rebuilt
-periodically, plus a brute-force scan of the entries written since: exact.
+:class:`ECTable`'s k-d trees (:mod:`ibrl.metrics.neighbour_index`), built over
+blocks of entries and merged geometrically, plus a brute-force scan of the
+entries written since: exact.
 """
 
 from __future__ import annotations
@@ -36,38 +37,52 @@ from ibrl.agents.base import BaseAgent
 from ibrl.agents.policies import EpsilonGreedy
 from ibrl.agents.updates import _check_gamma
 from ibrl.core.errors import ConfigError
-from ibrl.metrics.neighbour_index import BACKENDS, build_tree, sq_dist, tree_knn
+from ibrl.metrics.neighbour_index import BACKENDS, TreeBlocks, sq_dist, tree_knn
 
 
 class ECTable:
     """One action's episodic table: at most ``capacity`` (embedding, value) rows, LRU eviction, exact kNN.
 
-    Rows ``[0, size)`` are live.  A tree indexes a snapshot of the rows
-    ``[0, block_n)``; rows written since (new or overwritten) are *dirty*
-    and, with the rows past the snapshot, scanned by brute force, so
-    :meth:`knn` is exact: the clean rows' ``k`` nearest are among the tree's
-    ``k + dirty`` nearest.  Stored for pickling with plain arrays (the tree
-    pickles too).
+    Rows ``[0, size)`` are live.  Trees index blocks of the rows
+    (:class:`~ibrl.metrics.neighbour_index.TreeBlocks`: built as rows are
+    appended, merged geometrically); rows overwritten since their block was
+    built are *dirty*: the trees skip them, and they are scanned by brute
+    force with the rows past the newest block, so :meth:`knn` is exact.
+    When the dirty rows outnumber ``max(tail, 4 sqrt(size))`` every tree is
+    rebuilt.  The trees and the exact-hit dictionary are caches:
+    ``__getstate__`` drops them and they are rebuilt when next needed.
     """
 
-    def __init__(self, dim: int, capacity: int, backend: str = "scipy", min_tail: int = 64, tail_factor: float = 4.0):
+    def __init__(self, dim: int, capacity: int, backend: str = "auto", tail: int = 256, growth: float = 4.0):
         self.dim, self.capacity, self.backend = dim, capacity, backend
-        self.min_tail, self.tail_factor = min_tail, tail_factor
+        self.tail, self.growth = tail, growth
         self.keys = np.zeros((min(capacity, 1024), dim))
         self.values = np.zeros(self.keys.shape[0])
         self.last_used = np.zeros(self.keys.shape[0], dtype=np.int64)
         self.size = 0
-        self._rows: dict[bytes, int] = {}
-        self._tree, self._block_n = None, 0
+        self._rows: dict[bytes, int] | None = {}
+        self._blocks = TreeBlocks(backend, tail, growth)
         self._dirty = np.zeros(self.keys.shape[0], dtype=bool)
+        self._dirty_rows = np.zeros(self.keys.shape[0], dtype=np.int64)  # the first _n_dirty are the dirty rows
         self._n_dirty = 0
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_rows": None}  # the exact-hit dictionary (bytes keys) is rebuilt from keys
 
     def __len__(self) -> int:
         return self.size
 
+    def _hits(self) -> dict[bytes, int]:
+        if self._rows is None:
+            self._rows = {self.keys[row].tobytes(): row for row in range(self.size)}
+        return self._rows
+
     def lookup(self, key: np.ndarray) -> int | None:
         """Row of an exact hit, or None."""
-        return self._rows.get(key.tobytes())
+        return self._hits().get(key.tobytes())
+
+    def _read(self, a: int, b: int) -> np.ndarray:
+        return self.keys[a:b]
 
     def knn(self, key: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``(rows, sq)`` of the ``min(k, size)`` nearest live rows to ``key``, nearest first (ties: lower row first)."""
@@ -75,40 +90,49 @@ class ECTable:
         k = min(k, n)
         if k == 0:
             return np.empty(0, dtype=np.int64), np.empty(0)
-        scanned = n - self._block_n + self._n_dirty
-        if scanned > max(self.min_tail, self.tail_factor * math.sqrt(max(self._block_n, 1))):
-            self._rebuild()
+        blocks = self._blocks
+        if self._n_dirty > max(self.tail, 4.0 * math.sqrt(n)):
+            blocks.clear()
+            self._clean(0)
+        if blocks.due(n):
+            self._clean(blocks.absorb(self._read, 0, n))
         cand = []
-        if self._tree is not None:
-            want = min(k + self._n_dirty, self._block_n)
-            rows, _ = tree_knn(self._tree, key, want, self.backend)
-            if self._n_dirty:
-                rows = rows[~self._dirty[rows]]
-            cand.append(rows)
+        backend = blocks.impl
+        dirty = self._dirty
+        for block in blocks.blocks:
+            lo, hi = block[0], block[1]
+            tree = block[3] if block[3] is not None else blocks.tree(block)
+            rows = tree_knn(tree, key, min(k, hi - lo), backend, dirty[lo:hi])
+            cand.append(rows + lo if lo else rows)
         if self._n_dirty:
-            cand.append(np.flatnonzero(self._dirty[: self._block_n]))
-        if n > self._block_n:
-            cand.append(np.arange(self._block_n, n, dtype=np.int64))
+            cand.append(self._dirty_rows[: self._n_dirty])
+        if n > blocks.covered:
+            cand.append(np.arange(blocks.covered, n, dtype=np.int64))
         rows = np.concatenate(cand) if len(cand) > 1 else cand[0]
         sq = sq_dist(self.keys[rows], key)
         order = np.lexsort((rows, sq))[:k]
         return rows[order], sq[order]
 
-    def _rebuild(self) -> None:
-        self._block_n = self.size
-        self._tree = build_tree(self.keys[: self.size].copy(), self.backend)
-        self._dirty[:] = False
-        self._n_dirty = 0
+    def _clean(self, start: int) -> None:
+        """Rows from ``start`` on were just put in a fresh tree: they are no longer dirty."""
+        if self._n_dirty:
+            rows = self._dirty_rows[: self._n_dirty]
+            keep = rows[rows < start]
+            self._dirty[rows[rows >= start]] = False
+            self._dirty_rows[: keep.shape[0]] = keep
+            self._n_dirty = keep.shape[0]
 
     def _mark(self, row: int) -> None:
-        if row < self._block_n and not self._dirty[row]:
+        if row < self._blocks.covered and not self._dirty[row]:
             self._dirty[row] = True
+            self._dirty_rows[self._n_dirty] = row
             self._n_dirty += 1
 
     def write(self, key: np.ndarray, value: float, clock: int) -> None:
         """``max`` into an exact hit, else insert (evicting the least recently used row when full)."""
         raw = key.tobytes()
-        row = self._rows.get(raw)
+        hits = self._hits()
+        row = hits.get(raw)
         if row is not None:
             if value > self.values[row]:
                 self.values[row] = value
@@ -121,19 +145,21 @@ class ECTable:
                 self.values = np.concatenate([self.values, np.zeros(grow)])
                 self.last_used = np.concatenate([self.last_used, np.zeros(grow, dtype=np.int64)])
                 self._dirty = np.concatenate([self._dirty, np.zeros(grow, dtype=bool)])
+                self._dirty_rows = np.concatenate([self._dirty_rows, np.zeros(grow, dtype=np.int64)])
             row = self.size
             self.size += 1
         else:
             row = int(np.argmin(self.last_used[: self.size]))
-            del self._rows[self.keys[row].tobytes()]
+            del hits[self.keys[row].tobytes()]
             self._mark(row)
         self.keys[row] = key
         self.values[row] = value
         self.last_used[row] = clock
-        self._rows[raw] = row
+        hits[raw] = row
 
     def nbytes(self) -> int:
-        return self.keys.nbytes + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
+        return (self.keys.nbytes + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
+                + self._dirty_rows.nbytes + self._blocks.nbytes())
 
 
 class MFECAgent(BaseAgent):

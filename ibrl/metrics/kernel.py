@@ -159,10 +159,10 @@ class RBFMetric(KernelMetric):
     ``include_current`` bools.
     """
 
-    #: index tuning (not parameters: they change the cost, never the scores)
-    index_backend = "scipy"
-    index_min_tail = 64
-    index_tail_factor = 4.0
+    #: index tuning (not parameters: they change the cost, never the scores); see RadiusIndex
+    index_backend = "auto"
+    index_tail = 256
+    index_growth = 4.0
 
     #: instances before the bandwidth starts to shrink
     SHRINK_FROM = 1000.0
@@ -198,6 +198,10 @@ class RBFMetric(KernelMetric):
         t = np.asarray(t, dtype=np.float64)
         return float(self.bandwidth) * np.minimum(1.0, self.SHRINK_FROM / (t + 1.0)) ** float(self.shrink)
 
+    def _width_at(self, t: int) -> float:
+        """:meth:`width` of one time id, without numpy's scalar overhead (the same float: see the tests)."""
+        return float(self.bandwidth) * min(1.0, self.SHRINK_FROM / (t + 1.0)) ** float(self.shrink)
+
     def _k(self, sq: np.ndarray, h) -> np.ndarray:
         radius = float(self.cutoff) * h
         return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / (h * h))), 0.0)
@@ -220,26 +224,36 @@ class RBFMetric(KernelMetric):
 
     # ------------------------------------------------------------ fast path
     def start_chain(self, chain) -> None:
-        self._index = RadiusIndex(self.index_backend, self.index_min_tail, self.index_tail_factor)
+        self._index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
         self._ep = np.zeros(1024, dtype=np.int64)  # time id -> time id of its episode's start
         self._ring: list = []  # the last `horizon` direct matches: (ids, k) of steps t - horizon + 1 .. t
 
     def _direct(self, chain, t: int) -> tuple[np.ndarray, np.ndarray]:
-        s_t = chain.slot_of(t)
-        x = chain.features_buf[s_t].astype(np.float64)
-        h = float(self.width(t))
+        buf, cap = chain.features_buf, chain.capacity
+        s_t = t if cap is None else t % cap
+        x = buf[s_t].astype(np.float64)
+        h = self._width_at(t)
 
-        def read(ids):
-            return chain.features_buf[chain.slot_of(ids)].astype(np.float64)
+        def read(a, b):  # features of time ids a .. b - 1: a view unless the window wraps
+            if cap is None:
+                return buf[a:b]
+            sa = a % cap
+            return buf[sa : sa + b - a] if sa + b - a <= cap else buf[np.arange(a, b) % cap]
 
         ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t)
+        if not ids.shape[0]:
+            return ids, sq
         k = np.exp(sq * (-0.5 / (h * h)))
-        if self.match_action and ids.shape[0]:
-            same = chain.actions_buf[chain.slot_of(ids)] == chain.actions_buf[s_t]
+        if self.match_action:
+            actions = chain.actions_buf
+            same = (actions[ids] if cap is None else actions[ids % cap]) == actions[s_t]
             ids, k = ids[same], k[same]
         return ids, k
 
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.horizon == 1:  # d = k: no history to carry
+            ids, k = self._direct(chain, t)
+            return (ids, k) if ids.shape[0] else (_EMPTY_IDS, _EMPTY_VALS)
         if t >= self._ep.shape[0]:
             self._ep = np.concatenate([self._ep, np.zeros(max(t + 1, self._ep.shape[0]), dtype=np.int64)])
         opens = chain.actions_buf[chain.slot_of(t)] == -1 or t == chain.start

@@ -1,37 +1,53 @@
-"""A radius index over a growing, windowed set of points: a periodically rebuilt tree block plus a scanned tail.
+"""A radius index over a growing, windowed set of points: tree blocks merged geometrically, plus a scanned tail.
 
 Points are identified by consecutive integer ids (an instance chain's time
 ids) and read through a callback, so the index stores no second copy of the
-recent ones.  Ids ``[0, block_hi)`` (those still wanted) sit in a k-d tree
-built once; ids ``[block_hi, hi)`` (the *tail*, appended since) are scanned
-by brute force.  When the tail outgrows ``max(min_tail, tail_factor *
-sqrt(block size))`` the block is rebuilt over everything held, so a query
-costs O(log N + tail) and the rebuilds O(sqrt(N) log N) per step amortised:
-sublinear in N.
+recent ones.  Ids up to the newest *block* sit in k-d trees, one per block
+of consecutive ids; ids appended since (the *tail*) are scanned by brute
+force.  When the tail holds more than ``tail`` ids it becomes a block, and
+merges with the blocks before it while the newest of them holds at most
+``growth`` times the merged ids (a log-structured merge): blocks shrink
+geometrically from the oldest, each id is rebuilt into a tree O(log N)
+times, and a query costs O(log N) tree queries plus ``tail`` scanned
+rows, sublinear in N.
 
-The answer is exact: the tree only proposes candidates (its radius is
+The answer is exact: the trees only propose candidates (their radius is
 padded by a relative 1e-9), and every candidate is kept or dropped by the
 squared distance :func:`sq_dist` computes, the same function the metrics'
 brute-force references use, so indexed and reference scores agree bit for
 bit on which pairs are within reach.
 
-Trees come from ``backend``: ``"scipy"`` (:class:`scipy.spatial.cKDTree`,
-default: one query costs a few µs) or ``"sklearn"``
+Trees come from ``backend``: ``"numba"`` (:class:`~ibrl.metrics.kdtree.ArrayKDTree`,
+compiled by the optional ``fast`` extra: about a µs per query plus its
+candidates), ``"scipy"`` (:class:`scipy.spatial.cKDTree`: a few µs more,
+most of it turning its Python list into an array), ``"sklearn"``
 (:class:`sklearn.neighbors.KDTree`: same answers, but each call validates
-its input, ≈ 60 µs, which dominates a per-step query).
+its input, ≈ 60 µs) or ``"auto"`` (numba when
+:data:`ibrl.metrics.kdtree.AVAILABLE`, else scipy).  Trees are caches:
+``__getstate__`` drops them and they are rebuilt, identically, on the
+next query.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.metrics import kdtree
 
-BACKENDS = ("scipy", "sklearn")
+BACKENDS = ("auto", "numba", "scipy", "sklearn")
 _PAD = 1.0 + 1e-9
+
+
+def resolve_backend(backend: str) -> str:
+    """The concrete backend ``backend`` names (``"auto"``: numba if available, else scipy); ConfigError if unknown."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"neighbour index: backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        return "numba" if kdtree.AVAILABLE else "scipy"
+    return backend
 
 
 def sq_dist(points: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -41,7 +57,9 @@ def sq_dist(points: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def build_tree(points: np.ndarray, backend: str):
-    """A k-d tree over ``points`` (``(n, d)`` float64) from ``backend`` (see the module docstring)."""
+    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``) from a concrete ``backend`` (see the module docstring)."""
+    if backend == "numba":
+        return kdtree.ArrayKDTree(points)
     if backend == "scipy":
         from scipy.spatial import cKDTree
 
@@ -50,90 +68,164 @@ def build_tree(points: np.ndarray, backend: str):
         from sklearn.neighbors import KDTree
 
         return KDTree(points, leaf_size=32)
-    raise ConfigError(f"neighbour index: backend must be one of {BACKENDS}, got {backend!r}")
+    raise ConfigError(f"neighbour index: backend must be one of {BACKENDS[1:]}, got {backend!r}")
 
 
-def tree_radius(tree, x: np.ndarray, radius: float, backend: str) -> np.ndarray:
-    """Row indices of the tree's points within ``radius`` (padded) of ``x``: int64, any order."""
+def tree_radius(tree, x: np.ndarray, radius: float, backend: str, min_row: int = 0) -> np.ndarray:
+    """Rows ``>= min_row`` of the tree's points within ``radius`` (padded) of ``x``: int64, any order (a superset)."""
+    if backend == "numba":
+        return tree.query_radius(x, radius, min_row)
     if backend == "scipy":
-        return np.asarray(tree.query_ball_point(x, radius * _PAD), dtype=np.int64)
-    return tree.query_radius(x[None, :], radius * _PAD)[0].astype(np.int64, copy=False)
+        rows = np.array(tree.query_ball_point(x, radius * _PAD), dtype=np.int64)
+    else:
+        rows = tree.query_radius(x[None, :], radius * _PAD)[0].astype(np.int64, copy=False)
+    return rows[rows >= min_row] if min_row > 0 and rows.shape[0] else rows
 
 
-def tree_knn(tree, x: np.ndarray, k: int, backend: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, distances)`` of the ``k`` nearest tree points to ``x`` (``k`` <= tree size), nearest first."""
+def tree_knn(tree, x: np.ndarray, k: int, backend: str, skip: np.ndarray) -> np.ndarray:
+    """Rows, none in ``skip`` (bool, one per tree point), among which are the ``k`` nearest not skipped: int64, any order."""
+    if backend == "numba":
+        return tree.query_knn(x, k, skip)
+    n_skip = int(np.count_nonzero(skip))
+    want = min(k + n_skip, skip.shape[0])
     if backend == "scipy":
-        dist, rows = tree.query(x, k=k)
-        return np.atleast_1d(rows).astype(np.int64), np.atleast_1d(dist)
-    dist, rows = tree.query(x[None, :], k=k)
-    return rows[0].astype(np.int64), dist[0]
+        _, rows = tree.query(x, k=want)
+        rows = np.atleast_1d(rows).astype(np.int64)
+    else:
+        rows = tree.query(x[None, :], k=want, return_distance=False)[0].astype(np.int64)
+    return rows[~skip[rows]] if n_skip else rows
+
+
+class TreeBlocks:
+    """k-d trees over consecutive row ranges ``[lo, hi)``, newest last, merged geometrically (see the module docstring).
+
+    Each block is ``[lo, hi, points, tree]`` (``points``: float64 ``(hi -
+    lo, d)``, ``tree``: None until first needed); :attr:`covered` is the end
+    of the newest block.
+    """
+
+    def __init__(self, backend: str = "auto", tail: int = 256, growth: float = 4.0):
+        resolve_backend(backend)
+        self.backend = backend
+        self.tail, self.growth = tail, growth
+        self.blocks: list = []
+        self.covered = 0
+        self.rebuilds = 0
+
+    def __getstate__(self) -> dict:
+        # trees are caches (foreign objects): dropped, rebuilt from the points on the next query
+        return {**self.__dict__, "blocks": [[lo, hi, pts, None] for lo, hi, pts, _ in self.blocks]}
+
+    @property
+    def impl(self) -> str:
+        """The concrete backend (``"auto"`` resolved where the trees are built)."""
+        return resolve_backend(self.backend)
+
+    def tree(self, block):
+        """``block``'s tree, built if it was dropped."""
+        if block[3] is None:
+            block[3] = build_tree(block[2], self.impl)
+        return block[3]
+
+    def due(self, hi: int) -> bool:
+        """Whether the rows ``[covered, hi)`` outgrew the tail."""
+        return hi - self.covered > self.tail
+
+    def absorb(self, read: Callable[[int, int], np.ndarray], lo: int, hi: int) -> int:
+        """Make ``[covered, hi)`` a block, merged with the newest ones while they are at most ``growth`` times it.
+
+        Blocks ending at or below ``lo`` are dropped (evicted); rows are
+        read as ``read(a, b)``.  Returns the new block's first row.
+        """
+        self.blocks = [b for b in self.blocks if b[1] > lo]
+        start = max(self.covered, lo)
+        while self.blocks and self.blocks[-1][1] - self.blocks[-1][0] <= self.growth * (hi - start):
+            start = max(self.blocks.pop()[0], lo)
+        self.add(read, start, hi)
+        return start
+
+    def add(self, read: Callable[[int, int], np.ndarray], lo: int, hi: int) -> None:
+        """Append the block ``[lo, hi)`` (after every block held), its tree built now; nothing if it is empty."""
+        if hi > lo:
+            pts = np.array(read(lo, hi), dtype=np.float64, order="C")
+            self.blocks.append([lo, hi, pts, build_tree(pts, self.impl)])
+            self.rebuilds += 1
+        self.covered = max(self.covered, hi)
+
+    def clear(self) -> None:
+        self.blocks, self.covered = [], 0
+
+    def nbytes(self) -> int:
+        """Bytes of the blocks' point copies (the trees' own nodes not counted)."""
+        return sum(b[2].nbytes for b in self.blocks)
 
 
 class RadiusIndex:
     """Exact fixed-radius queries over ids ``[lo, hi)`` of a growing point set (see the module docstring).
 
-    Each :meth:`query` gets ``read(ids) -> (len(ids), d)`` float64 points
-    (called only for ids in its ``[lo, hi)``), so the index holds no
-    callback and pickles with its owner.
+    Each :meth:`query` gets ``read(a, b) -> (b - a, d)`` float64 points of
+    ids ``a .. b - 1`` (called only inside its ``[lo, hi)``), so the index
+    holds no callback and pickles with its owner.
 
     Parameters
     ----------
-    backend, min_tail, tail_factor:
-        Tree backend and rebuild rule.
+    backend:
+        Tree backend (one of :data:`BACKENDS`).
+    tail:
+        Ids scanned by brute force before they become a tree block (int >= 1).
+    growth:
+        Merge rule of the blocks (> 0; larger: fewer blocks, more rebuilding).
     """
 
-    def __init__(self, backend: str = "scipy", min_tail: int = 64, tail_factor: float = 4.0):
-        if backend not in BACKENDS:
-            raise ConfigError(f"neighbour index: backend must be one of {BACKENDS}, got {backend!r}")
+    def __init__(self, backend: str = "auto", tail: int = 256, growth: float = 4.0):
+        if isinstance(tail, bool) or not isinstance(tail, (int, np.integer)) or tail < 1:
+            raise ConfigError(f"neighbour index: tail must be an integer >= 1, got {tail!r}")
+        if not growth > 0:
+            raise ConfigError(f"neighbour index: growth must be > 0, got {growth!r}")
         self.backend = backend
-        self.min_tail = min_tail
-        self.tail_factor = tail_factor
-        self._tree = None
-        self._block_ids = np.empty(0, dtype=np.int64)
-        self._block_pts = np.empty((0, 0))
-        self._block_hi = 0
-        self.rebuilds = 0
+        self.tail = tail
+        self.growth = growth
+        self._blocks = TreeBlocks(backend, tail, growth)
 
-    def _rebuild(self, read, lo: int, hi: int) -> None:
-        ids = np.arange(lo, hi, dtype=np.int64)
-        pts = np.ascontiguousarray(read(ids), dtype=np.float64)
-        self._block_ids, self._block_pts, self._block_hi = ids, pts, hi
-        self._tree = build_tree(pts, self.backend) if hi > lo else None
-        self.rebuilds += 1
+    @property
+    def rebuilds(self) -> int:
+        """Trees built so far."""
+        return self._blocks.rebuilds
 
-    def query(self, read: Callable[[np.ndarray], np.ndarray], x: np.ndarray, radius: float, lo: int,
+    def query(self, read: Callable[[int, int], np.ndarray], x: np.ndarray, radius: float, lo: int,
               hi: int) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, sq)``: every id in ``[lo, hi)`` whose point has ``sq_dist <= radius**2``, ids ascending.
 
         ``hi`` must not decrease between calls and ``lo`` must not
         decrease either (ids below ``lo`` are gone for good).
         """
-        start = max(lo, self._block_hi)
-        if hi - start > max(self.min_tail, self.tail_factor * math.sqrt(max(self._block_ids.shape[0], 1))):
-            self._rebuild(read, lo, hi)
-            start = hi
+        blocks = self._blocks
+        if blocks.due(hi):
+            blocks.absorb(read, lo, hi)
         r2 = radius * radius
+        backend = blocks.impl
         parts_ids, parts_sq = [], []
-        if self._tree is not None:
-            rows = tree_radius(self._tree, x, radius, self.backend)
+        for block in blocks.blocks:
+            b_lo = block[0]
+            if block[1] <= lo:
+                continue
+            rows = tree_radius(block[3] if block[3] is not None else blocks.tree(block), x, radius, backend,
+                               lo - b_lo)
             if rows.shape[0]:
                 rows.sort()
-                ids = self._block_ids[rows]
-                if ids[0] < lo:  # evicted since the build
-                    keep = ids >= lo
-                    rows, ids = rows[keep], ids[keep]
-                sq = sq_dist(self._block_pts[rows], x)
-                if sq.shape[0] and sq.max() > r2:  # the tree's radius is padded: keep exactly <= r2
-                    near = sq <= r2
-                    ids, sq = ids[near], sq[near]
-                parts_ids.append(ids)
+                sq = sq_dist(block[2][rows], x)
+                near = sq <= r2  # the trees' radius is padded: keep exactly <= r2
+                if not near.all():
+                    rows, sq = rows[near], sq[near]
+                parts_ids.append(rows + b_lo)
                 parts_sq.append(sq)
+        start = max(lo, blocks.covered)
         if hi > start:
-            ids = np.arange(start, hi, dtype=np.int64)
-            sq = sq_dist(read(ids), x)
+            sq = sq_dist(read(start, hi), x)
             near = np.flatnonzero(sq <= r2)
-            parts_ids.append(ids[near])
-            parts_sq.append(sq[near])
+            if near.shape[0]:
+                parts_ids.append(near + start)
+                parts_sq.append(sq[near])
         if not parts_ids:
             return np.empty(0, dtype=np.int64), np.empty(0)
         if len(parts_ids) == 1:
@@ -141,5 +233,5 @@ class RadiusIndex:
         return np.concatenate(parts_ids), np.concatenate(parts_sq)
 
     def nbytes(self) -> int:
-        """Bytes of the block copy (the tree's own nodes not counted)."""
-        return self._block_ids.nbytes + self._block_pts.nbytes
+        """Bytes of the blocks' point copies (the trees' own nodes not counted)."""
+        return self._blocks.nbytes()

@@ -1,0 +1,255 @@
+"""A k-d tree held in plain arrays, with numba-compiled build and queries (the optional ``fast`` extra).
+
+:class:`ArrayKDTree` is the ``"numba"`` backend of
+:mod:`ibrl.metrics.neighbour_index`.  Nodes are split at the midpoint of
+their widest side (sliding to the nearest point when one side would be
+empty), leaves hold at most ``leafsize`` points, and every node keeps its
+bounding box, so a query prunes by the box's distance.  The points are
+stored once more in leaf order, so a leaf scan reads contiguous memory.
+
+The queries only *propose* candidates: their squared distances are summed
+in the tree's own order, which may differ from numpy's in the last bit, so
+the radius is padded by a relative 1e-9 and the caller keeps or drops each
+candidate by its own :func:`~ibrl.metrics.neighbour_index.sq_dist`.
+
+``numba`` is optional: :data:`AVAILABLE` is False when it is not installed
+or the environment variable ``IBRL_NO_NUMBA`` is set to a non-empty value
+other than ``0``; the index then uses scipy's ``cKDTree``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+try:  # the `fast` extra
+    if os.environ.get("IBRL_NO_NUMBA", "") not in ("", "0"):
+        raise ImportError("IBRL_NO_NUMBA is set")
+    import numba
+except ImportError:  # pragma: no cover - depends on the install
+    numba = None
+
+#: Whether the compiled backend can be used (numba installed and not disabled by ``IBRL_NO_NUMBA``).
+AVAILABLE = numba is not None
+
+_PAD = 1.0 + 1e-9
+
+
+def _build(points, leafsize):
+    """``(perm, pts, starts, ends, children, box_lo, box_hi)``: the tree over ``points``; node 0 is the root.
+
+    ``pts`` is ``points[perm]`` (rows in leaf order); node ``v`` holds rows
+    ``starts[v]:ends[v]`` of it, its children are ``children[v]`` and
+    ``children[v] + 1`` (-1: a leaf).
+    """
+    n, d = points.shape
+    max_nodes = 2 * n + 1  # every leaf holds a point
+    perm = np.arange(n)
+    pts = points.copy()  # permuted along with perm, so every pass reads contiguous rows
+    starts = np.zeros(max_nodes, dtype=np.int64)
+    ends = np.zeros(max_nodes, dtype=np.int64)
+    children = np.full(max_nodes, -1, dtype=np.int64)
+    box_lo = np.zeros((max_nodes, d))
+    box_hi = np.zeros((max_nodes, d))
+    stack = np.zeros(max_nodes, dtype=np.int64)
+    starts[0], ends[0] = 0, n
+    n_nodes, top = 1, 1
+    for j in range(d):  # the root's box; a child's is its parent's cut at the split (looser, but no scan)
+        box_lo[0, j], box_hi[0, j] = pts[0, j], pts[0, j]
+    for i in range(1, n):
+        for j in range(d):
+            v = pts[i, j]
+            if v < box_lo[0, j]:
+                box_lo[0, j] = v
+            elif v > box_hi[0, j]:
+                box_hi[0, j] = v
+    stack[0] = 0
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        s, e = starts[node], ends[node]
+        if e - s <= leafsize:
+            continue
+        # split the widest side of the points' own extent (the box may be looser) at its midpoint
+        dim, spread, lo_dim, hi_dim = 0, -1.0, 0.0, 0.0
+        for j in range(d):
+            lo, hi = pts[s, j], pts[s, j]
+            for i in range(s + 1, e):
+                v = pts[i, j]
+                if v < lo:
+                    lo = v
+                elif v > hi:
+                    hi = v
+            if hi - lo > spread:
+                dim, spread, lo_dim, hi_dim = j, hi - lo, lo, hi
+        if spread <= 0.0:  # all points equal: a leaf, however many
+            continue
+        split = 0.5 * (lo_dim + hi_dim)
+        i, k = s, e - 1
+        while True:  # Hoare partition: rows with pts[., dim] < split to the left
+            while i <= k and pts[i, dim] < split:
+                i += 1
+            while i <= k and pts[k, dim] >= split:
+                k -= 1
+            if i >= k:
+                break
+            _swap(pts, perm, i, k)
+        if i == s:  # nothing below the split (rounding): the smallest row alone on the left
+            best = s
+            for m in range(s + 1, e):
+                if pts[m, dim] < pts[best, dim]:
+                    best = m
+            _swap(pts, perm, s, best)
+            i = s + 1
+            split = pts[s, dim]
+        left = n_nodes
+        n_nodes += 2
+        children[node] = left
+        starts[left], ends[left] = s, i
+        starts[left + 1], ends[left + 1] = i, e
+        for j in range(d):
+            box_lo[left, j], box_hi[left, j] = box_lo[node, j], box_hi[node, j]
+            box_lo[left + 1, j], box_hi[left + 1, j] = box_lo[node, j], box_hi[node, j]
+        box_hi[left, dim] = split
+        box_lo[left + 1, dim] = split
+        stack[top] = left
+        stack[top + 1] = left + 1
+        top += 2
+    return (perm, pts, starts[:n_nodes].copy(), ends[:n_nodes].copy(), children[:n_nodes].copy(),
+            box_lo[:n_nodes].copy(), box_hi[:n_nodes].copy())
+
+
+def _swap(pts, perm, a, b):
+    perm[a], perm[b] = perm[b], perm[a]
+    for j in range(pts.shape[1]):
+        pts[a, j], pts[b, j] = pts[b, j], pts[a, j]
+
+
+def _box_sq(box_lo, box_hi, node, x):
+    s = 0.0
+    for j in range(x.shape[0]):
+        if x[j] < box_lo[node, j]:
+            g = box_lo[node, j] - x[j]
+            s += g * g
+        elif x[j] > box_hi[node, j]:
+            g = x[j] - box_hi[node, j]
+            s += g * g
+    return s
+
+
+def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out):
+    """Rows (original order, ``>= min_row``) with tree-order squared distance ``<= r2`` into ``out``; their count."""
+    d = x.shape[0]
+    stack = np.empty(64, dtype=np.int64)
+    stack[0], top, count = 0, 1, 0
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if _box_sq(box_lo, box_hi, node, x) > r2:
+            continue
+        left = children[node]
+        if left >= 0:
+            if top + 2 > stack.shape[0]:
+                stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
+            stack[top] = left
+            stack[top + 1] = left + 1
+            top += 2
+            continue
+        for i in range(starts[node], ends[node]):
+            row = perm[i]
+            if row < min_row:
+                continue
+            s = 0.0
+            for j in range(d):
+                g = pts[i, j] - x[j]
+                s += g * g
+            if s <= r2:
+                out[count] = row
+                count += 1
+    return count
+
+
+def _knn_bound(pts, perm, starts, ends, children, box_lo, box_hi, x, k, skip):
+    """The ``k``-th smallest tree-order squared distance over rows not in ``skip`` (inf if fewer)."""
+    d = x.shape[0]
+    best = np.full(k, np.inf)  # ascending
+    stack = np.empty(64, dtype=np.int64)
+    stack[0], top = 0, 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if _box_sq(box_lo, box_hi, node, x) > best[k - 1]:
+            continue
+        left = children[node]
+        if left >= 0:
+            if top + 2 > stack.shape[0]:
+                stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
+            # nearer child last, so it is searched first and tightens the bound sooner
+            split_dim_near = _box_sq(box_lo, box_hi, left, x) <= _box_sq(box_lo, box_hi, left + 1, x)
+            if split_dim_near:
+                stack[top], stack[top + 1] = left + 1, left
+            else:
+                stack[top], stack[top + 1] = left, left + 1
+            top += 2
+            continue
+        for i in range(starts[node], ends[node]):
+            if skip[perm[i]]:
+                continue
+            s = 0.0
+            for j in range(d):
+                g = pts[i, j] - x[j]
+                s += g * g
+            if s < best[k - 1]:
+                m = k - 1
+                while m > 0 and best[m - 1] > s:
+                    best[m] = best[m - 1]
+                    m -= 1
+                best[m] = s
+    return best[k - 1]
+
+
+if AVAILABLE:
+    _swap = numba.njit(cache=True, inline="always")(_swap)
+    _build = numba.njit(cache=True)(_build)
+    _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
+    _radius = numba.njit(cache=True)(_radius)
+    _knn_bound = numba.njit(cache=True)(_knn_bound)
+
+
+class ArrayKDTree:
+    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``); the queries return candidate row numbers.
+
+    Plain arrays only, so it pickles; built and queried by compiled code
+    when :data:`AVAILABLE` (pure Python otherwise: correct, but slow; the
+    index does not choose it then).
+    """
+
+    def __init__(self, points: np.ndarray, leafsize: int = 16):
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        self.perm, self.pts, self.starts, self.ends, self.children, self.box_lo, self.box_hi = _build(points, leafsize)
+        self.n = points.shape[0]
+        self._out = np.empty(self.n, dtype=np.int64)
+
+    def query_radius(self, x: np.ndarray, radius: float, min_row: int = 0) -> np.ndarray:
+        """Rows ``>= min_row`` within ``radius`` (padded by a relative 1e-9) of ``x``: a superset of the exact answer, int64, any order."""
+        r2 = radius * radius * _PAD
+        count = _radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                        x, r2, min_row, self._out)
+        return self._out[:count].copy()
+
+    def query_knn(self, x: np.ndarray, k: int, skip: np.ndarray) -> np.ndarray:
+        """Rows not in ``skip`` (bool ``(n,)``) that may be among the ``k`` nearest to ``x``: a superset, any order.
+
+        Every row within the padded ``k``-th nearest distance is returned, so
+        ties and last-bit differences of the distance cannot drop one of
+        the exact ``k`` nearest.
+        """
+        bound = _knn_bound(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                           x, k, skip)
+        if not np.isfinite(bound):  # fewer than k rows not skipped: all of them
+            return np.flatnonzero(~skip)
+        count = _radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                        x, bound * _PAD * _PAD, 0, self._out)
+        rows = self._out[:count]
+        return rows[~skip[rows]]
