@@ -96,20 +96,26 @@ class ECTable:
             self._clean(0)
         if blocks.due(n):
             self._clean(blocks.absorb(self._read, 0, n))
-        cand = []
+        cand, cand_sq = [], []
         backend = blocks.impl
         dirty = self._dirty
         for block in blocks.blocks:
             lo, hi = block[0], block[1]
             tree = block[3] if block[3] is not None else blocks.tree(block)
-            rows = tree_knn(tree, key, min(k, hi - lo), backend, dirty[lo:hi])
+            rows, sq = tree_knn(tree, block[2], key, min(k, hi - lo), backend, dirty[lo:hi])
             cand.append(rows + lo if lo else rows)
+            cand_sq.append(sq)
         if self._n_dirty:
-            cand.append(self._dirty_rows[: self._n_dirty])
+            rows = self._dirty_rows[: self._n_dirty]
+            cand.append(rows)
+            cand_sq.append(sq_dist(self.keys[rows], key))
         if n > blocks.covered:
             cand.append(np.arange(blocks.covered, n, dtype=np.int64))
-        rows = np.concatenate(cand) if len(cand) > 1 else cand[0]
-        sq = sq_dist(self.keys[rows], key)
+            cand_sq.append(sq_dist(self.keys[blocks.covered : n], key))
+        if len(cand) == 1:
+            rows, sq = cand[0], cand_sq[0]
+        else:
+            rows, sq = np.concatenate(cand), np.concatenate(cand_sq)
         order = np.lexsort((rows, sq))[:k]
         return rows[order], sq[order]
 

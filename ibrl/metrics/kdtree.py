@@ -7,10 +7,11 @@ empty), leaves hold at most ``leafsize`` points, and every node keeps its
 bounding box, so a query prunes by the box's distance.  The points are
 stored once more in leaf order, so a leaf scan reads contiguous memory.
 
-The queries only *propose* candidates: their squared distances are summed
-in the tree's own order, which may differ from numpy's in the last bit, so
-the radius is padded by a relative 1e-9 and the caller keeps or drops each
-candidate by its own :func:`~ibrl.metrics.neighbour_index.sq_dist`.
+The queries are exact: a squared distance is summed feature by feature
+in order, as :func:`~ibrl.metrics.neighbour_index.sq_norm` sums it, so it
+is the same float, and a box is pruned only when its distance (a lower
+bound in floating point too: every term is no larger, summed in the same
+order) exceeds the bound.
 
 ``numba`` is optional: :data:`AVAILABLE` is False when it is not installed
 or the environment variable ``IBRL_NO_NUMBA`` is set to a non-empty value
@@ -32,9 +33,6 @@ except ImportError:  # pragma: no cover - depends on the install
 
 #: Whether the compiled backend can be used (numba installed and not disabled by ``IBRL_NO_NUMBA``).
 AVAILABLE = numba is not None
-
-_PAD = 1.0 + 1e-9
-
 
 def _build(points, leafsize):
     """``(perm, pts, starts, ends, children, box_lo, box_hi)``: the tree over ``points``; node 0 is the root.
@@ -138,8 +136,8 @@ def _box_sq(box_lo, box_hi, node, x):
     return s
 
 
-def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out):
-    """Rows (original order, ``>= min_row``) with tree-order squared distance ``<= r2`` into ``out``; their count."""
+def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq):
+    """Rows ``>= min_row`` with ``sq <= r2`` into ``out_rows``/``out_sq`` (any order); their count."""
     d = x.shape[0]
     stack = np.empty(64, dtype=np.int64)
     stack[0], top, count = 0, 1, 0
@@ -161,52 +159,84 @@ def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, o
             if row < min_row:
                 continue
             s = 0.0
-            for j in range(d):
+            for j in range(d):  # the order of neighbour_index.sq_norm, so the same float
                 g = pts[i, j] - x[j]
                 s += g * g
             if s <= r2:
-                out[count] = row
+                out_rows[count] = row
+                out_sq[count] = s
                 count += 1
     return count
 
 
-def _knn_bound(pts, perm, starts, ends, children, box_lo, box_hi, x, k, skip):
-    """The ``k``-th smallest tree-order squared distance over rows not in ``skip`` (inf if fewer)."""
+def _sorted_radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq):
+    """``(rows, sq)`` of :func:`_radius`, rows ascending (fresh arrays)."""
+    count = _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq)
+    order = np.argsort(out_rows[:count])
+    return out_rows[:count][order], out_sq[:count][order]
+
+
+def _knn(pts, perm, starts, ends, children, box_lo, box_hi, x, k, skip):
+    """``(rows, sq)`` of the ``k`` nearest rows not in ``skip`` (fewer if there are fewer), by ``(sq, row)`` ascending."""
     d = x.shape[0]
-    best = np.full(k, np.inf)  # ascending
+    best_sq = np.full(k, np.inf)
+    best_row = np.full(k, -1, dtype=np.int64)
     stack = np.empty(64, dtype=np.int64)
-    stack[0], top = 0, 1
+    stack[0], top, count = 0, 1, 0
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_sq(box_lo, box_hi, node, x) > best[k - 1]:
+        if count == k and _box_sq(box_lo, box_hi, node, x) > best_sq[k - 1]:
             continue
         left = children[node]
         if left >= 0:
             if top + 2 > stack.shape[0]:
                 stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
-            # nearer child last, so it is searched first and tightens the bound sooner
-            split_dim_near = _box_sq(box_lo, box_hi, left, x) <= _box_sq(box_lo, box_hi, left + 1, x)
-            if split_dim_near:
+            # the nearer child on top, so it is searched first and tightens the bound sooner
+            if _box_sq(box_lo, box_hi, left, x) <= _box_sq(box_lo, box_hi, left + 1, x):
                 stack[top], stack[top + 1] = left + 1, left
             else:
                 stack[top], stack[top + 1] = left, left + 1
             top += 2
             continue
         for i in range(starts[node], ends[node]):
-            if skip[perm[i]]:
+            row = perm[i]
+            if skip[row]:
                 continue
             s = 0.0
             for j in range(d):
                 g = pts[i, j] - x[j]
                 s += g * g
-            if s < best[k - 1]:
-                m = k - 1
-                while m > 0 and best[m - 1] > s:
-                    best[m] = best[m - 1]
-                    m -= 1
-                best[m] = s
-    return best[k - 1]
+            if count == k and (s > best_sq[k - 1] or (s == best_sq[k - 1] and row > best_row[k - 1])):
+                continue
+            m = count if count < k else k - 1
+            while m > 0 and (best_sq[m - 1] > s or (best_sq[m - 1] == s and best_row[m - 1] > row)):
+                best_sq[m] = best_sq[m - 1]
+                best_row[m] = best_row[m - 1]
+                m -= 1
+            best_sq[m] = s
+            best_row[m] = row
+            if count < k:
+                count += 1
+    return best_row[:count].copy(), best_sq[:count].copy()
+
+
+def _scan(points, x, r2):
+    """``(rows, sq)`` of the rows of ``points`` with ``sq <= r2``, rows ascending."""
+    n, d = points.shape
+    rows = np.empty(n, dtype=np.int64)
+    sq = np.empty(n)
+    count = 0
+    for i in range(n):
+        s = 0.0
+        for j in range(d):
+            g = points[i, j] - x[j]
+            s += g * g
+        if s <= r2:
+            rows[count] = i
+            sq[count] = s
+            count += 1
+    return rows[:count].copy(), sq[:count].copy()
 
 
 if AVAILABLE:
@@ -214,7 +244,9 @@ if AVAILABLE:
     _build = numba.njit(cache=True)(_build)
     _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
     _radius = numba.njit(cache=True)(_radius)
-    _knn_bound = numba.njit(cache=True)(_knn_bound)
+    _sorted_radius = numba.njit(cache=True)(_sorted_radius)
+    _knn = numba.njit(cache=True)(_knn)
+    _scan = numba.njit(cache=True)(_scan)
 
 
 class ArrayKDTree:
@@ -229,27 +261,18 @@ class ArrayKDTree:
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.perm, self.pts, self.starts, self.ends, self.children, self.box_lo, self.box_hi = _build(points, leafsize)
         self.n = points.shape[0]
-        self._out = np.empty(self.n, dtype=np.int64)
+        self._rows, self._sq = np.empty(self.n, dtype=np.int64), np.empty(self.n)  # query scratch
 
-    def query_radius(self, x: np.ndarray, radius: float, min_row: int = 0) -> np.ndarray:
-        """Rows ``>= min_row`` within ``radius`` (padded by a relative 1e-9) of ``x``: a superset of the exact answer, int64, any order."""
-        r2 = radius * radius * _PAD
-        count = _radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                        x, r2, min_row, self._out)
-        return self._out[:count].copy()
+    def query_radius(self, x: np.ndarray, r2: float, min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, sq)``: rows ``>= min_row`` with squared distance ``sq <= r2`` to ``x``, rows ascending (exact)."""
+        return _sorted_radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                              x, r2, min_row, self._rows, self._sq)
 
-    def query_knn(self, x: np.ndarray, k: int, skip: np.ndarray) -> np.ndarray:
-        """Rows not in ``skip`` (bool ``(n,)``) that may be among the ``k`` nearest to ``x``: a superset, any order.
+    def query_knn(self, x: np.ndarray, k: int, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, sq)`` of the ``min(k, rows not skipped)`` nearest rows not in ``skip`` (bool ``(n,)``), by ``(sq, row)``."""
+        return _knn(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi, x, k, skip)
 
-        Every row within the padded ``k``-th nearest distance is returned, so
-        ties and last-bit differences of the distance cannot drop one of
-        the exact ``k`` nearest.
-        """
-        bound = _knn_bound(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                           x, k, skip)
-        if not np.isfinite(bound):  # fewer than k rows not skipped: all of them
-            return np.flatnonzero(~skip)
-        count = _radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                        x, bound * _PAD * _PAD, 0, self._out)
-        rows = self._out[:count]
-        return rows[~skip[rows]]
+
+def scan_radius(points: np.ndarray, x: np.ndarray, r2: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, sq)``: the rows of ``points`` (``(m, d)``) within squared distance ``r2`` of ``x``, rows ascending."""
+    return _scan(points, x, r2)

@@ -22,7 +22,7 @@ import numpy as np
 
 from ibrl.core.errors import ConfigError
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
-from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
+from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist, sq_norm
 
 
 class KernelMetric(HistoryMetric):
@@ -217,7 +217,7 @@ class RBFMetric(KernelMetric):
 
     def pair_kernel(self, chain, si, st, t_ids=None):
         diff = chain.features_buf[si].astype(np.float64) - chain.features_buf[st].astype(np.float64)
-        k = self._k(np.einsum("ij,ij->i", diff, diff), self.width(t_ids))
+        k = self._k(sq_norm(diff), self.width(t_ids))
         if self.match_action:
             k *= chain.actions_buf[si] == chain.actions_buf[st]
         return k

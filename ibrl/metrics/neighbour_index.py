@@ -11,11 +11,12 @@ geometrically from the oldest, each id is rebuilt into a tree O(log N)
 times, and a query costs O(log N) tree queries plus ``tail`` scanned
 rows, sublinear in N.
 
-The answer is exact: the trees only propose candidates (their radius is
-padded by a relative 1e-9), and every candidate is kept or dropped by the
-squared distance :func:`sq_dist` computes, the same function the metrics'
+The answer is exact: every distance is the float :func:`sq_dist` computes
+(summed feature by feature, in order), the function the metrics'
 brute-force references use, so indexed and reference scores agree bit for
-bit on which pairs are within reach.
+bit on which pairs are within reach.  The compiled tree sums in that same
+order; scipy's and scikit-learn's trees only propose candidates (their
+radius padded by a relative 1e-9), kept or dropped by :func:`sq_dist`.
 
 Trees come from ``backend``: ``"numba"`` (:class:`~ibrl.metrics.kdtree.ArrayKDTree`,
 compiled by the optional ``fast`` extra: about a µs per query plus its
@@ -50,10 +51,25 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
+def sq_norm(diff: np.ndarray) -> np.ndarray:
+    """Squared Euclidean norm of each row of ``diff`` (``(m, d)``), summed feature by feature in order: float64 ``(m,)``.
+
+    The order is fixed (not numpy's pairwise or SIMD sums) so that compiled
+    code can compute the same float.
+    """
+    if diff.shape[1] == 0:
+        return np.zeros(diff.shape[0])
+    col = diff[:, 0]
+    sq = col * col
+    for j in range(1, diff.shape[1]):
+        col = diff[:, j]
+        sq += col * col
+    return sq
+
+
 def sq_dist(points: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Squared Euclidean distance of each row of ``points`` (``(m, d)``) to ``x`` (``(d,)``): float64 ``(m,)``."""
-    diff = points - x
-    return np.einsum("ij,ij->i", diff, diff)
+    """Squared Euclidean distance of each row of ``points`` (``(m, d)``) to ``x`` (``(d,)``), as :func:`sq_norm`: float64 ``(m,)``."""
+    return sq_norm(np.asarray(points, dtype=np.float64) - x)
 
 
 def build_tree(points: np.ndarray, backend: str):
@@ -71,19 +87,26 @@ def build_tree(points: np.ndarray, backend: str):
     raise ConfigError(f"neighbour index: backend must be one of {BACKENDS[1:]}, got {backend!r}")
 
 
-def tree_radius(tree, x: np.ndarray, radius: float, backend: str, min_row: int = 0) -> np.ndarray:
-    """Rows ``>= min_row`` of the tree's points within ``radius`` (padded) of ``x``: int64, any order (a superset)."""
+def tree_radius(tree, pts: np.ndarray, x: np.ndarray, r2: float, backend: str,
+                min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, sq)``: rows ``>= min_row`` of the tree's points ``pts`` with ``sq_dist <= r2`` to ``x``, rows ascending."""
     if backend == "numba":
-        return tree.query_radius(x, radius, min_row)
+        return tree.query_radius(x, r2, min_row)
+    radius = np.sqrt(r2) * _PAD
     if backend == "scipy":
-        rows = np.array(tree.query_ball_point(x, radius * _PAD), dtype=np.int64)
+        rows = np.array(tree.query_ball_point(x, radius), dtype=np.int64)
     else:
-        rows = tree.query_radius(x[None, :], radius * _PAD)[0].astype(np.int64, copy=False)
-    return rows[rows >= min_row] if min_row > 0 and rows.shape[0] else rows
+        rows = tree.query_radius(x[None, :], radius)[0].astype(np.int64)
+    if min_row > 0:
+        rows = rows[rows >= min_row]
+    rows.sort()
+    sq = sq_dist(pts[rows], x)
+    near = sq <= r2
+    return rows[near], sq[near]
 
 
-def tree_knn(tree, x: np.ndarray, k: int, backend: str, skip: np.ndarray) -> np.ndarray:
-    """Rows, none in ``skip`` (bool, one per tree point), among which are the ``k`` nearest not skipped: int64, any order."""
+def tree_knn(tree, pts: np.ndarray, x: np.ndarray, k: int, backend: str, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, sq)``: rows of ``pts``, none in ``skip`` (bool), among which are the ``k`` nearest not skipped; any order."""
     if backend == "numba":
         return tree.query_knn(x, k, skip)
     n_skip = int(np.count_nonzero(skip))
@@ -93,7 +116,18 @@ def tree_knn(tree, x: np.ndarray, k: int, backend: str, skip: np.ndarray) -> np.
         rows = np.atleast_1d(rows).astype(np.int64)
     else:
         rows = tree.query(x[None, :], k=want, return_distance=False)[0].astype(np.int64)
-    return rows[~skip[rows]] if n_skip else rows
+    if n_skip:
+        rows = rows[~skip[rows]]
+    return rows, sq_dist(pts[rows], x)
+
+
+def scan_radius(points: np.ndarray, x: np.ndarray, r2: float, backend: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, sq)``: the rows of ``points`` with ``sq_dist <= r2`` to ``x``, rows ascending (brute force)."""
+    if backend == "numba":
+        return kdtree.scan_radius(points, x, r2)
+    sq = sq_dist(points, x)
+    rows = np.flatnonzero(sq <= r2)
+    return rows, sq[rows]
 
 
 class TreeBlocks:
@@ -209,23 +243,17 @@ class RadiusIndex:
             b_lo = block[0]
             if block[1] <= lo:
                 continue
-            rows = tree_radius(block[3] if block[3] is not None else blocks.tree(block), x, radius, backend,
-                               lo - b_lo)
+            tree = block[3] if block[3] is not None else blocks.tree(block)
+            rows, sq = tree_radius(tree, block[2], x, r2, backend, lo - b_lo)
             if rows.shape[0]:
-                rows.sort()
-                sq = sq_dist(block[2][rows], x)
-                near = sq <= r2  # the trees' radius is padded: keep exactly <= r2
-                if not near.all():
-                    rows, sq = rows[near], sq[near]
                 parts_ids.append(rows + b_lo)
                 parts_sq.append(sq)
         start = max(lo, blocks.covered)
         if hi > start:
-            sq = sq_dist(read(start, hi), x)
-            near = np.flatnonzero(sq <= r2)
-            if near.shape[0]:
-                parts_ids.append(near + start)
-                parts_sq.append(sq[near])
+            rows, sq = scan_radius(read(start, hi), x, r2, backend)
+            if rows.shape[0]:
+                parts_ids.append(rows + start)
+                parts_sq.append(sq)
         if not parts_ids:
             return np.empty(0, dtype=np.int64), np.empty(0)
         if len(parts_ids) == 1:
