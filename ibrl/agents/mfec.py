@@ -37,7 +37,8 @@ from ibrl.agents.base import BaseAgent
 from ibrl.agents.policies import EpsilonGreedy
 from ibrl.agents.updates import _check_gamma
 from ibrl.core.errors import ConfigError
-from ibrl.metrics.neighbour_index import BACKENDS, TreeBlocks, sq_dist, tree_knn
+from ibrl.metrics import kdtree
+from ibrl.metrics.neighbour_index import BACKENDS, TreeBlocks, scan_knn, sq_dist, tree_knn
 
 
 class ECTable:
@@ -90,15 +91,28 @@ class ECTable:
         k = min(k, n)
         if k == 0:
             return np.empty(0, dtype=np.int64), np.empty(0)
+        key = np.ascontiguousarray(key, dtype=np.float64)
         blocks = self._blocks
         if self._n_dirty > max(self.tail, 4.0 * math.sqrt(n)):
             blocks.clear()
             self._clean(0)
         if blocks.due(n):
             self._clean(blocks.absorb(self._read, 0, n))
-        cand, cand_sq = [], []
         backend = blocks.impl
         dirty = self._dirty
+        if backend == "numba":  # every tree and scan offers to one top-k list
+            best_sq, best_row, count = np.empty(k), np.empty(k, dtype=np.int64), 0
+            for block in blocks.blocks:
+                tree = block[3] if block[3] is not None else blocks.tree(block)
+                count = tree.knn_into(key, dirty[block[0] : block[1]], block[0], best_sq, best_row, count)
+            if self._n_dirty:
+                count = kdtree.rows_knn_into(self.keys, self._dirty_rows[: self._n_dirty], key, best_sq, best_row,
+                                             count)
+            if n > blocks.covered:
+                count = kdtree.scan_knn_into(self.keys[blocks.covered : n], key, blocks.covered, best_sq, best_row,
+                                             count)
+            return best_row, best_sq
+        cand, cand_sq = [], []
         for block in blocks.blocks:
             lo, hi = block[0], block[1]
             tree = block[3] if block[3] is not None else blocks.tree(block)
@@ -110,8 +124,9 @@ class ECTable:
             cand.append(rows)
             cand_sq.append(sq_dist(self.keys[rows], key))
         if n > blocks.covered:
-            cand.append(np.arange(blocks.covered, n, dtype=np.int64))
-            cand_sq.append(sq_dist(self.keys[blocks.covered : n], key))
+            rows, sq = scan_knn(self.keys[blocks.covered : n], key, k)
+            cand.append(rows + blocks.covered)
+            cand_sq.append(sq)
         if len(cand) == 1:
             rows, sq = cand[0], cand_sq[0]
         else:

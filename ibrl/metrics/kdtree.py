@@ -53,34 +53,29 @@ def _build(points, leafsize):
     stack = np.zeros(max_nodes, dtype=np.int64)
     starts[0], ends[0] = 0, n
     n_nodes, top = 1, 1
-    for j in range(d):  # the root's box; a child's is its parent's cut at the split (looser, but no scan)
-        box_lo[0, j], box_hi[0, j] = pts[0, j], pts[0, j]
-    for i in range(1, n):
-        for j in range(d):
-            v = pts[i, j]
-            if v < box_lo[0, j]:
-                box_lo[0, j] = v
-            elif v > box_hi[0, j]:
-                box_hi[0, j] = v
     stack[0] = 0
     while top > 0:
         top -= 1
         node = stack[top]
         s, e = starts[node], ends[node]
+        # the node's box: its points' extent (tight boxes prune far better on data near a low-dimensional set)
+        for j in range(d):
+            box_lo[node, j], box_hi[node, j] = pts[s, j], pts[s, j]
+        for i in range(s + 1, e):
+            for j in range(d):
+                v = pts[i, j]
+                if v < box_lo[node, j]:
+                    box_lo[node, j] = v
+                elif v > box_hi[node, j]:
+                    box_hi[node, j] = v
         if e - s <= leafsize:
             continue
-        # split the widest side of the points' own extent (the box may be looser) at its midpoint
-        dim, spread, lo_dim, hi_dim = 0, -1.0, 0.0, 0.0
+        # split the widest side at its midpoint
+        dim, spread = 0, -1.0
         for j in range(d):
-            lo, hi = pts[s, j], pts[s, j]
-            for i in range(s + 1, e):
-                v = pts[i, j]
-                if v < lo:
-                    lo = v
-                elif v > hi:
-                    hi = v
-            if hi - lo > spread:
-                dim, spread, lo_dim, hi_dim = j, hi - lo, lo, hi
+            if box_hi[node, j] - box_lo[node, j] > spread:
+                dim, spread = j, box_hi[node, j] - box_lo[node, j]
+        lo_dim, hi_dim = box_lo[node, dim], box_hi[node, dim]
         if spread <= 0.0:  # all points equal: a leaf, however many
             continue
         split = 0.5 * (lo_dim + hi_dim)
@@ -100,17 +95,11 @@ def _build(points, leafsize):
                     best = m
             _swap(pts, perm, s, best)
             i = s + 1
-            split = pts[s, dim]
         left = n_nodes
         n_nodes += 2
         children[node] = left
         starts[left], ends[left] = s, i
         starts[left + 1], ends[left + 1] = i, e
-        for j in range(d):
-            box_lo[left, j], box_hi[left, j] = box_lo[node, j], box_hi[node, j]
-            box_lo[left + 1, j], box_hi[left + 1, j] = box_lo[node, j], box_hi[node, j]
-        box_hi[left, dim] = split
-        box_lo[left + 1, dim] = split
         stack[top] = left
         stack[top + 1] = left + 1
         top += 2
@@ -136,11 +125,13 @@ def _box_sq(box_lo, box_hi, node, x):
     return s
 
 
-def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq):
-    """Rows ``>= min_row`` with ``sq <= r2`` into ``out_rows``/``out_sq`` (any order); their count."""
+def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, offset, out_ids, sq_at, base,
+                 count):
+    """Append ``offset + row`` for rows ``>= min_row`` with ``sq <= r2`` to ``out_ids`` (at ``count``, any order),
+    each ``sq`` at ``sq_at[offset + row - base]``; returns the new count."""
     d = x.shape[0]
     stack = np.empty(64, dtype=np.int64)
-    stack[0], top, count = 0, 1, 0
+    stack[0], top = 0, 1
     while top > 0:
         top -= 1
         node = stack[top]
@@ -163,26 +154,48 @@ def _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, o
                 g = pts[i, j] - x[j]
                 s += g * g
             if s <= r2:
-                out_rows[count] = row
-                out_sq[count] = s
+                out_ids[count] = offset + row
+                sq_at[offset + row - base] = s
                 count += 1
     return count
 
 
-def _sorted_radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq):
-    """``(rows, sq)`` of :func:`_radius`, rows ascending (fresh arrays)."""
-    count = _radius(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, out_rows, out_sq)
-    order = np.argsort(out_rows[:count])
-    return out_rows[:count][order], out_sq[:count][order]
+def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count):
+    """:func:`_radius_into` by brute force over every row of ``points`` (rows in ascending order)."""
+    n, d = points.shape
+    for i in range(n):
+        s = 0.0
+        for j in range(d):
+            g = points[i, j] - x[j]
+            s += g * g
+        if s <= r2:
+            out_ids[count] = offset + i
+            sq_at[offset + i - base] = s
+            count += 1
+    return count
 
 
-def _knn(pts, perm, starts, ends, children, box_lo, box_hi, x, k, skip):
-    """``(rows, sq)`` of the ``k`` nearest rows not in ``skip`` (fewer if there are fewer), by ``(sq, row)`` ascending."""
+def _offer(best_sq, best_row, count, s, row):
+    """Insert ``(s, row)`` into the ascending top-``k`` lists (``k = len(best_sq)``, ``count`` held); the new count."""
+    k = best_sq.shape[0]
+    if count == k and (s > best_sq[k - 1] or (s == best_sq[k - 1] and row > best_row[k - 1])):
+        return count
+    m = count if count < k else k - 1
+    while m > 0 and (best_sq[m - 1] > s or (best_sq[m - 1] == s and best_row[m - 1] > row)):
+        best_sq[m] = best_sq[m - 1]
+        best_row[m] = best_row[m - 1]
+        m -= 1
+    best_sq[m] = s
+    best_row[m] = row
+    return count + 1 if count < k else count
+
+
+def _knn_into(pts, perm, starts, ends, children, box_lo, box_hi, x, skip, offset, best_sq, best_row, count):
+    """Offer ``(sq, offset + row)`` of every row not in ``skip`` to the top-``k`` lists (by ``(sq, row)``); the new count."""
     d = x.shape[0]
-    best_sq = np.full(k, np.inf)
-    best_row = np.full(k, -1, dtype=np.int64)
+    k = best_sq.shape[0]
     stack = np.empty(64, dtype=np.int64)
-    stack[0], top, count = 0, 1, 0
+    stack[0], top = 0, 1
     while top > 0:
         top -= 1
         node = stack[top]
@@ -207,72 +220,80 @@ def _knn(pts, perm, starts, ends, children, box_lo, box_hi, x, k, skip):
             for j in range(d):
                 g = pts[i, j] - x[j]
                 s += g * g
-            if count == k and (s > best_sq[k - 1] or (s == best_sq[k - 1] and row > best_row[k - 1])):
-                continue
-            m = count if count < k else k - 1
-            while m > 0 and (best_sq[m - 1] > s or (best_sq[m - 1] == s and best_row[m - 1] > row)):
-                best_sq[m] = best_sq[m - 1]
-                best_row[m] = best_row[m - 1]
-                m -= 1
-            best_sq[m] = s
-            best_row[m] = row
-            if count < k:
-                count += 1
-    return best_row[:count].copy(), best_sq[:count].copy()
+            count = _offer(best_sq, best_row, count, s, offset + row)
+    return count
 
 
-def _scan(points, x, r2):
-    """``(rows, sq)`` of the rows of ``points`` with ``sq <= r2``, rows ascending."""
+def _scan_knn_into(points, x, offset, best_sq, best_row, count):
+    """:func:`_knn_into` by brute force over every row of ``points``."""
     n, d = points.shape
-    rows = np.empty(n, dtype=np.int64)
-    sq = np.empty(n)
-    count = 0
     for i in range(n):
         s = 0.0
         for j in range(d):
             g = points[i, j] - x[j]
             s += g * g
-        if s <= r2:
-            rows[count] = i
-            sq[count] = s
-            count += 1
-    return rows[:count].copy(), sq[:count].copy()
+        count = _offer(best_sq, best_row, count, s, offset + i)
+    return count
+
+
+def _rows_knn_into(points, rows, x, best_sq, best_row, count):
+    """:func:`_knn_into` by brute force over the given ``rows`` of ``points``."""
+    d = x.shape[0]
+    for m in range(rows.shape[0]):
+        row = rows[m]
+        s = 0.0
+        for j in range(d):
+            g = points[row, j] - x[j]
+            s += g * g
+        count = _offer(best_sq, best_row, count, s, row)
+    return count
 
 
 if AVAILABLE:
     _swap = numba.njit(cache=True, inline="always")(_swap)
-    _build = numba.njit(cache=True)(_build)
     _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
-    _radius = numba.njit(cache=True)(_radius)
-    _sorted_radius = numba.njit(cache=True)(_sorted_radius)
-    _knn = numba.njit(cache=True)(_knn)
-    _scan = numba.njit(cache=True)(_scan)
+    _offer = numba.njit(cache=True, inline="always")(_offer)
+    _build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into = (
+        numba.njit(cache=True)(f)
+        for f in (_build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into))
+
+#: brute-force scans with the trees' conventions (compiled when AVAILABLE)
+scan_radius_into, scan_knn_into, rows_knn_into = _scan_radius_into, _scan_knn_into, _rows_knn_into
 
 
 class ArrayKDTree:
-    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``); the queries return candidate row numbers.
+    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``), queried exactly.
 
     Plain arrays only, so it pickles; built and queried by compiled code
     when :data:`AVAILABLE` (pure Python otherwise: correct, but slow; the
-    index does not choose it then).
+    index does not choose it then).  The ``*_into`` queries add to a
+    caller's buffers, so several trees and scans make one answer.
     """
 
     def __init__(self, points: np.ndarray, leafsize: int = 16):
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.perm, self.pts, self.starts, self.ends, self.children, self.box_lo, self.box_hi = _build(points, leafsize)
         self.n = points.shape[0]
-        self._rows, self._sq = np.empty(self.n, dtype=np.int64), np.empty(self.n)  # query scratch
+
+    def radius_into(self, x, r2, min_row, offset, out_ids, sq_at, base, count) -> int:
+        """See :func:`_radius_into`."""
+        return _radius_into(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                            x, r2, min_row, offset, out_ids, sq_at, base, count)
+
+    def knn_into(self, x, skip, offset, best_sq, best_row, count) -> int:
+        """See :func:`_knn_into`."""
+        return _knn_into(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
+                         x, skip, offset, best_sq, best_row, count)
 
     def query_radius(self, x: np.ndarray, r2: float, min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``(rows, sq)``: rows ``>= min_row`` with squared distance ``sq <= r2`` to ``x``, rows ascending (exact)."""
-        return _sorted_radius(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                              x, r2, min_row, self._rows, self._sq)
+        out, sq_at = np.empty(self.n, dtype=np.int64), np.empty(self.n)
+        count = self.radius_into(x, r2, min_row, 0, out, sq_at, 0, 0)
+        rows = np.sort(out[:count])
+        return rows, sq_at[rows]
 
     def query_knn(self, x: np.ndarray, k: int, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(rows, sq)`` of the ``min(k, rows not skipped)`` nearest rows not in ``skip`` (bool ``(n,)``), by ``(sq, row)``."""
-        return _knn(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi, x, k, skip)
-
-
-def scan_radius(points: np.ndarray, x: np.ndarray, r2: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, sq)``: the rows of ``points`` (``(m, d)``) within squared distance ``r2`` of ``x``, rows ascending."""
-    return _scan(points, x, r2)
+        best_sq, best_row = np.empty(k), np.empty(k, dtype=np.int64)
+        count = self.knn_into(x, skip, 0, best_sq, best_row, 0)
+        return best_row[:count], best_sq[:count]

@@ -121,10 +121,15 @@ def tree_knn(tree, pts: np.ndarray, x: np.ndarray, k: int, backend: str, skip: n
     return rows, sq_dist(pts[rows], x)
 
 
-def scan_radius(points: np.ndarray, x: np.ndarray, r2: float, backend: str) -> tuple[np.ndarray, np.ndarray]:
+def scan_knn(points: np.ndarray, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, sq)``: the ``min(k, len(points))`` rows of ``points`` nearest to ``x`` by ``(sq_dist, row)`` (brute force)."""
+    sq = sq_dist(points, x)
+    rows = np.lexsort((np.arange(sq.shape[0]), sq))[:k]
+    return rows, sq[rows]
+
+
+def scan_radius(points: np.ndarray, x: np.ndarray, r2: float) -> tuple[np.ndarray, np.ndarray]:
     """``(rows, sq)``: the rows of ``points`` with ``sq_dist <= r2`` to ``x``, rows ascending (brute force)."""
-    if backend == "numba":
-        return kdtree.scan_radius(points, x, r2)
     sq = sq_dist(points, x)
     rows = np.flatnonzero(sq <= r2)
     return rows, sq[rows]
@@ -238,6 +243,9 @@ class RadiusIndex:
             blocks.absorb(read, lo, hi)
         r2 = radius * radius
         backend = blocks.impl
+        start = max(lo, blocks.covered)
+        if backend == "numba":
+            return self._query_compiled(read, x, r2, lo, hi, start)
         parts_ids, parts_sq = [], []
         for block in blocks.blocks:
             b_lo = block[0]
@@ -248,9 +256,8 @@ class RadiusIndex:
             if rows.shape[0]:
                 parts_ids.append(rows + b_lo)
                 parts_sq.append(sq)
-        start = max(lo, blocks.covered)
         if hi > start:
-            rows, sq = scan_radius(read(start, hi), x, r2, backend)
+            rows, sq = scan_radius(read(start, hi), x, r2)
             if rows.shape[0]:
                 parts_ids.append(rows + start)
                 parts_sq.append(sq)
@@ -259,6 +266,26 @@ class RadiusIndex:
         if len(parts_ids) == 1:
             return parts_ids[0], parts_sq[0]
         return np.concatenate(parts_ids), np.concatenate(parts_sq)
+
+    def _query_compiled(self, read, x, r2, lo, hi, start):
+        """:meth:`query` with every tree and the tail writing into one buffer: one sort, no concatenation."""
+        ids_buf, sq_at = getattr(self, "_ids_buf", None), getattr(self, "_sq_at", None)
+        if ids_buf is None or ids_buf.shape[0] < hi - lo:  # scratch, regrown geometrically
+            size = max(2 * (hi - lo), 1024)
+            self._ids_buf, self._sq_at = ids_buf, sq_at = np.empty(size, dtype=np.int64), np.empty(size)
+        count = 0
+        blocks = self._blocks
+        for block in blocks.blocks:
+            if block[1] > lo:
+                tree = block[3] if block[3] is not None else blocks.tree(block)
+                count = tree.radius_into(x, r2, lo - block[0], block[0], ids_buf, sq_at, lo, count)
+        if hi > start:
+            count = kdtree.scan_radius_into(read(start, hi), x, r2, start, ids_buf, sq_at, lo, count)
+        ids = np.sort(ids_buf[:count])
+        return ids, sq_at[ids - lo if lo else ids]
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_ids_buf", "_sq_at")}  # scratch
 
     def nbytes(self) -> int:
         """Bytes of the blocks' point copies (the trees' own nodes not counted)."""
