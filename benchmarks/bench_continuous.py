@@ -1,24 +1,32 @@
 """Per-step cost on continuous observations: indexed rbf, mfec and binned nsm beside their brute-force references.
 
-    python benchmarks/bench_continuous.py [--sizes 1000 10000 100000] [--steps 300] [--backend scipy]
+    python benchmarks/bench_continuous.py [--sizes 1000 10000 100000] [--steps 2000] [--backend auto]
 
-A CartPole-v1 stream (random actions, episodes reset as they end, seed 0)
-fills each structure to N instances, then ``--steps`` more steps are timed:
+A CartPole-v1 stream (random actions, episodes reset as they end, seed 0),
+encoded once up front (the encoder's cost is not the structure's), fills
+each structure to N instances, then ``--steps`` more steps are timed (CPU
+time of this process, so a shared machine's other jobs count less):
 
-* ``rbf``: append + ``sparse_scores`` of :class:`~ibrl.metrics.RBFMetric`
+* ``rbf``: chain append + ``sparse_scores`` of :class:`~ibrl.metrics.RBFMetric`
   (defaults) on robustly scaled features (``ScalingEncoder``), against its
-  brute-force ``reference_scores`` (the metric's own definition over every
-  stored instance);
+  ``reference_scores``: the metric's own definition evaluated over every
+  stored instance, vectorised over them in numpy (one pass per history
+  step, ``horizon`` 1 by default);
 * ``mfec``: one step of :class:`~ibrl.agents.MFECAgent`'s tables holding N
-  stored states *per action*: the values of both actions (k = 11
-  neighbours each) plus one write (the amortised episode-end update),
-  against a brute-force kNN (``argpartition`` over every stored row);
+  stored states *per action*: the ``k`` = 11 nearest neighbours of both
+  actions plus the mean of their values, plus one write (the amortised
+  episode-end update), against a brute-force kNN: squared distances to
+  every stored row in one numpy expression and an ``argpartition``;
 * ``nsm binned``: append + ``sparse_scores`` of NSM on 8-level binned
   features, against its ``reference_scores``.
 
-References are timed on a few steps only (they are slow by design).  The
-table gives µs per step; the speed-up is reference / fast.  Timings depend
-on the machine and on its load: compare rows of one run.
+The fast path's index builds its trees as the chain grows (blocks merged
+geometrically), so the timed steps include the builds that fall in them;
+the window is long enough for the small ones, while the rare large merge
+(about every N/4 steps) adds about a µs per step amortised.  References
+are timed on ``--ref-steps`` steps.  The table gives µs per step and the
+speed-up reference / fast; timings depend on the machine and its load:
+compare rows of one run.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from ibrl.agents.mfec import ECTable
 from ibrl.core import InstanceChain
 from ibrl.core.encoders import make_encoder
 from ibrl.metrics import NSMMetric, RBFMetric
+from ibrl.metrics.neighbour_index import resolve_backend
 
 
 def cartpole_stream(n: int, seed: int = 0):
@@ -51,9 +60,8 @@ def cartpole_stream(n: int, seed: int = 0):
     return env.observation_space, items[:n]
 
 
-def _feed(chain, encoder, item):
-    action, obs = item
-    feats = encoder.encode(obs)
+def _feed(chain, item):
+    action, feats = item
     if action is None:
         chain.begin_episode(feats)
     else:
@@ -62,20 +70,21 @@ def _feed(chain, encoder, item):
 
 def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, stream):
     encoder = make_encoder(space, **encoder_kwargs)
+    items = [(action, encoder.encode(obs)) for action, obs in stream[: n + steps + ref_steps]]
     chain = InstanceChain(4, 2, feature_dtype=encoder.dtype, feature_levels=encoder.feature_levels)
     metric = metric_factory()
-    for item in stream[:n]:
-        _feed(chain, encoder, item)
+    for item in items[:n]:
+        _feed(chain, item)
         metric.sparse_scores(chain)  # the agent calls it after every append
     start = time.process_time()
-    for item in stream[n : n + steps]:
-        _feed(chain, encoder, item)
+    for item in items[n : n + steps]:
+        _feed(chain, item)
         metric.sparse_scores(chain)
     fast = (time.process_time() - start) / steps
     reference = metric_factory()
     start = time.process_time()
-    for item in stream[n + steps : n + steps + ref_steps]:
-        _feed(chain, encoder, item)
+    for item in items[n + steps : n + steps + ref_steps]:
+        _feed(chain, item)
         reference.reference_scores(chain)
     return fast, (time.process_time() - start) / ref_steps
 
@@ -108,8 +117,8 @@ def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
-    parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--ref-steps", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--ref-steps", type=int, default=10)
     parser.add_argument("--backend", default="auto", choices=["auto", "numba", "scipy", "sklearn"])
     args = parser.parse_args()
     total = max(args.sizes) + args.steps + args.ref_steps + 10
@@ -124,7 +133,8 @@ def main() -> None:
         rows.append(("mfec", n, *bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend)))
         rows.append(("nsm binned", n, *bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps,
                                                     space, stream)))
-    print(f"backend {args.backend}; µs per step (CartPole-v1 stream)")
+    print(f"backend {args.backend} ({resolve_backend(args.backend)}); µs per step (CartPole-v1 stream, "
+          f"{args.steps} timed steps, {args.ref_steps} reference steps)")
     print(f"{'structure':<12} {'N':>8} {'fast µs':>10} {'reference µs':>14} {'speed-up':>9}")
     for name, n, fast, ref in rows:
         print(f"{name:<12} {n:>8} {fast * 1e6:>10.1f} {ref * 1e6:>14.1f} {ref / fast:>8.0f}x")

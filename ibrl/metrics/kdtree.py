@@ -126,9 +126,13 @@ def _box_sq(box_lo, box_hi, node, x):
 
 
 def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, offset, out_ids, sq_at, base,
-                 count):
+                 count, labels, modulus, label):
     """Append ``offset + row`` for rows ``>= min_row`` with ``sq <= r2`` to ``out_ids`` (at ``count``, any order),
-    each ``sq`` at ``sq_at[offset + row - base]``; returns the new count."""
+    each ``sq`` at ``sq_at[offset + row - base]``; returns the new count.
+
+    If ``labels`` is not empty, only ids ``u`` with ``labels[u % modulus]``
+    (``labels[u]`` if ``modulus`` is 0) equal to ``label`` are kept.
+    """
     d = x.shape[0]
     stack = np.empty(64, dtype=np.int64)
     stack[0], top = 0, 1
@@ -154,13 +158,16 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
                 g = pts[i, j] - x[j]
                 s += g * g
             if s <= r2:
-                out_ids[count] = offset + row
-                sq_at[offset + row - base] = s
+                u = offset + row
+                if labels.shape[0] and labels[u % modulus if modulus else u] != label:
+                    continue
+                out_ids[count] = u
+                sq_at[u - base] = s
                 count += 1
     return count
 
 
-def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count):
+def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count, labels, modulus, label):
     """:func:`_radius_into` by brute force over every row of ``points`` (rows in ascending order)."""
     n, d = points.shape
     for i in range(n):
@@ -169,8 +176,11 @@ def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count):
             g = points[i, j] - x[j]
             s += g * g
         if s <= r2:
-            out_ids[count] = offset + i
-            sq_at[offset + i - base] = s
+            u = offset + i
+            if labels.shape[0] and labels[u % modulus if modulus else u] != label:
+                continue
+            out_ids[count] = u
+            sq_at[u - base] = s
             count += 1
     return count
 
@@ -261,6 +271,9 @@ if AVAILABLE:
 scan_radius_into, scan_knn_into, rows_knn_into = _scan_radius_into, _scan_knn_into, _rows_knn_into
 
 
+_NO_LABELS = np.empty(0, dtype=np.int64)
+
+
 class ArrayKDTree:
     """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``), queried exactly.
 
@@ -270,15 +283,16 @@ class ArrayKDTree:
     caller's buffers, so several trees and scans make one answer.
     """
 
-    def __init__(self, points: np.ndarray, leafsize: int = 16):
+    def __init__(self, points: np.ndarray, leafsize: int = 32):
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.perm, self.pts, self.starts, self.ends, self.children, self.box_lo, self.box_hi = _build(points, leafsize)
         self.n = points.shape[0]
 
-    def radius_into(self, x, r2, min_row, offset, out_ids, sq_at, base, count) -> int:
+    def radius_into(self, x, r2, min_row, offset, out_ids, sq_at, base, count, labels=_NO_LABELS, modulus=0,
+                    label=0) -> int:
         """See :func:`_radius_into`."""
         return _radius_into(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                            x, r2, min_row, offset, out_ids, sq_at, base, count)
+                            x, r2, min_row, offset, out_ids, sq_at, base, count, labels, modulus, label)
 
     def knn_into(self, x, skip, offset, best_sq, best_row, count) -> int:
         """See :func:`_knn_into`."""

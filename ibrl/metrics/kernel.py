@@ -240,15 +240,13 @@ class RBFMetric(KernelMetric):
             sa = a % cap
             return buf[sa : sa + b - a] if sa + b - a <= cap else buf[np.arange(a, b) % cap]
 
-        ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t)
-        if not ids.shape[0]:
-            return ids, sq
-        k = np.exp(sq * (-0.5 / (h * h)))
-        if self.match_action:
-            actions = chain.actions_buf
-            same = (actions[ids] if cap is None else actions[ids % cap]) == actions[s_t]
-            ids, k = ids[same], k[same]
-        return ids, k
+        actions = chain.actions_buf
+        if self.match_action:  # the index keeps only the candidates with the anchor's action
+            ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t, actions, cap or 0,
+                                        int(actions[s_t]))
+        else:
+            ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t)
+        return ids, np.exp(sq * (-0.5 / (h * h)))
 
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.horizon == 1:  # d = k: no history to carry

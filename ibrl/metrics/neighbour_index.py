@@ -40,6 +40,7 @@ from ibrl.metrics import kdtree
 
 BACKENDS = ("auto", "numba", "scipy", "sklearn")
 _PAD = 1.0 + 1e-9
+_NO_LABELS = np.empty(0, dtype=np.int64)
 
 
 def resolve_backend(backend: str) -> str:
@@ -231,12 +232,15 @@ class RadiusIndex:
         """Trees built so far."""
         return self._blocks.rebuilds
 
-    def query(self, read: Callable[[int, int], np.ndarray], x: np.ndarray, radius: float, lo: int,
-              hi: int) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, read: Callable[[int, int], np.ndarray], x: np.ndarray, radius: float, lo: int, hi: int,
+              labels: np.ndarray | None = None, modulus: int = 0, label: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, sq)``: every id in ``[lo, hi)`` whose point has ``sq_dist <= radius**2``, ids ascending.
 
         ``hi`` must not decrease between calls and ``lo`` must not
-        decrease either (ids below ``lo`` are gone for good).
+        decrease either (ids below ``lo`` are gone for good).  With
+        ``labels`` (int64), only ids ``u`` with ``labels[u % modulus]``
+        (``labels[u]`` if ``modulus`` is 0) equal to ``label`` are returned
+        (an agent's action match, filtered inside the compiled scan).
         """
         blocks = self._blocks
         if blocks.due(hi):
@@ -245,7 +249,7 @@ class RadiusIndex:
         backend = blocks.impl
         start = max(lo, blocks.covered)
         if backend == "numba":
-            return self._query_compiled(read, x, r2, lo, hi, start)
+            return self._query_compiled(read, x, r2, lo, hi, start, labels, modulus, label)
         parts_ids, parts_sq = [], []
         for block in blocks.blocks:
             b_lo = block[0]
@@ -264,10 +268,15 @@ class RadiusIndex:
         if not parts_ids:
             return np.empty(0, dtype=np.int64), np.empty(0)
         if len(parts_ids) == 1:
-            return parts_ids[0], parts_sq[0]
-        return np.concatenate(parts_ids), np.concatenate(parts_sq)
+            ids, sq = parts_ids[0], parts_sq[0]
+        else:
+            ids, sq = np.concatenate(parts_ids), np.concatenate(parts_sq)
+        if labels is not None:
+            same = labels[ids % modulus if modulus else ids] == label
+            ids, sq = ids[same], sq[same]
+        return ids, sq
 
-    def _query_compiled(self, read, x, r2, lo, hi, start):
+    def _query_compiled(self, read, x, r2, lo, hi, start, labels, modulus, label):
         """:meth:`query` with every tree and the tail writing into one buffer: one sort, no concatenation."""
         ids_buf, sq_at = getattr(self, "_ids_buf", None), getattr(self, "_sq_at", None)
         if ids_buf is None or ids_buf.shape[0] < hi - lo:  # scratch, regrown geometrically
@@ -275,12 +284,16 @@ class RadiusIndex:
             self._ids_buf, self._sq_at = ids_buf, sq_at = np.empty(size, dtype=np.int64), np.empty(size)
         count = 0
         blocks = self._blocks
+        if labels is None:
+            labels = _NO_LABELS
         for block in blocks.blocks:
             if block[1] > lo:
                 tree = block[3] if block[3] is not None else blocks.tree(block)
-                count = tree.radius_into(x, r2, lo - block[0], block[0], ids_buf, sq_at, lo, count)
+                count = tree.radius_into(x, r2, lo - block[0], block[0], ids_buf, sq_at, lo, count, labels, modulus,
+                                         label)
         if hi > start:
-            count = kdtree.scan_radius_into(read(start, hi), x, r2, start, ids_buf, sq_at, lo, count)
+            count = kdtree.scan_radius_into(read(start, hi), x, r2, start, ids_buf, sq_at, lo, count, labels, modulus,
+                                            label)
         ids = np.sort(ids_buf[:count])
         return ids, sq_at[ids - lo if lo else ids]
 
