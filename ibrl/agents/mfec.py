@@ -38,7 +38,7 @@ from ibrl.agents.policies import EpsilonGreedy
 from ibrl.agents.updates import _check_gamma
 from ibrl.core.errors import ConfigError
 from ibrl.metrics import kdtree
-from ibrl.metrics.neighbour_index import BACKENDS, TreeBlocks, scan_knn, sq_dist, tree_knn
+from ibrl.metrics.neighbour_index import BACKENDS, SCAN_BELOW, TreeBlocks, sq_dist, tree_knn_rows
 
 
 class ECTable:
@@ -112,25 +112,22 @@ class ECTable:
                 count = kdtree.scan_knn_into(self.keys[blocks.covered : n], key, blocks.covered, best_sq, best_row,
                                              count)
             return best_row, best_sq
-        cand, cand_sq = [], []
+        # foreign trees: gather every candidate row, then one distance pass and one exact (sq, row) sort
+        cand = []
         for block in blocks.blocks:
             lo, hi = block[0], block[1]
-            tree = block[3] if block[3] is not None else blocks.tree(block)
-            rows, sq = tree_knn(tree, block[2], key, min(k, hi - lo), backend, dirty[lo:hi])
-            cand.append(rows + lo if lo else rows)
-            cand_sq.append(sq)
+            if hi - lo < SCAN_BELOW:  # a foreign tree's call costs more than scanning a small block
+                cand.append(np.arange(lo, hi) if not self._n_dirty else lo + np.flatnonzero(~dirty[lo:hi]))
+            else:
+                tree = block[3] if block[3] is not None else blocks.tree(block)
+                rows = tree_knn_rows(tree, key, min(k, hi - lo), backend, dirty[lo:hi] if self._n_dirty else None)
+                cand.append(rows + lo if lo else rows)
         if self._n_dirty:
-            rows = self._dirty_rows[: self._n_dirty]
-            cand.append(rows)
-            cand_sq.append(sq_dist(self.keys[rows], key))
+            cand.append(self._dirty_rows[: self._n_dirty])
         if n > blocks.covered:
-            rows, sq = scan_knn(self.keys[blocks.covered : n], key, k)
-            cand.append(rows + blocks.covered)
-            cand_sq.append(sq)
-        if len(cand) == 1:
-            rows, sq = cand[0], cand_sq[0]
-        else:
-            rows, sq = np.concatenate(cand), np.concatenate(cand_sq)
+            cand.append(np.arange(blocks.covered, n, dtype=np.int64))
+        rows = np.concatenate(cand) if len(cand) > 1 else cand[0]
+        sq = sq_dist(self.keys[rows], key)
         order = np.lexsort((rows, sq))[:k]
         return rows[order], sq[order]
 

@@ -40,6 +40,8 @@ from ibrl.metrics import kdtree
 
 BACKENDS = ("auto", "numba", "scipy", "sklearn")
 _PAD = 1.0 + 1e-9
+#: blocks smaller than this are scanned, not queried, by the foreign trees (a call costs tens of µs)
+SCAN_BELOW = 4096
 _NO_LABELS = np.empty(0, dtype=np.int64)
 
 
@@ -106,27 +108,22 @@ def tree_radius(tree, pts: np.ndarray, x: np.ndarray, r2: float, backend: str,
     return rows[near], sq[near]
 
 
-def tree_knn(tree, pts: np.ndarray, x: np.ndarray, k: int, backend: str, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, sq)``: rows of ``pts``, none in ``skip`` (bool), among which are the ``k`` nearest not skipped; any order."""
-    if backend == "numba":
-        return tree.query_knn(x, k, skip)
-    n_skip = int(np.count_nonzero(skip))
-    want = min(k + n_skip, skip.shape[0])
+def tree_knn_rows(tree, x: np.ndarray, k: int, backend: str, skip: np.ndarray | None = None) -> np.ndarray:
+    """Rows of a scipy or scikit-learn tree, none in ``skip`` (bool, or None), among which are its ``k`` nearest not skipped.
+
+    The foreign trees' own distances are not :func:`sq_dist`'s floats, so
+    the caller ranks the rows by :func:`sq_dist` (exact up to the trees'
+    last-bit ties at the ``k``-th distance).  The compiled tree ranks
+    exactly itself: :meth:`~ibrl.metrics.kdtree.ArrayKDTree.query_knn`.
+    """
+    n_skip = 0 if skip is None else int(np.count_nonzero(skip))
+    want = min(k + n_skip, tree.n if backend == "scipy" else tree.data.shape[0])
     if backend == "scipy":
         _, rows = tree.query(x, k=want)
         rows = np.atleast_1d(rows).astype(np.int64)
     else:
         rows = tree.query(x[None, :], k=want, return_distance=False)[0].astype(np.int64)
-    if n_skip:
-        rows = rows[~skip[rows]]
-    return rows, sq_dist(pts[rows], x)
-
-
-def scan_knn(points: np.ndarray, x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, sq)``: the ``min(k, len(points))`` rows of ``points`` nearest to ``x`` by ``(sq_dist, row)`` (brute force)."""
-    sq = sq_dist(points, x)
-    rows = np.lexsort((np.arange(sq.shape[0]), sq))[:k]
-    return rows, sq[rows]
+    return rows[~skip[rows]] if n_skip else rows
 
 
 def scan_radius(points: np.ndarray, x: np.ndarray, r2: float) -> tuple[np.ndarray, np.ndarray]:
@@ -255,8 +252,12 @@ class RadiusIndex:
             b_lo = block[0]
             if block[1] <= lo:
                 continue
-            tree = block[3] if block[3] is not None else blocks.tree(block)
-            rows, sq = tree_radius(tree, block[2], x, r2, backend, lo - b_lo)
+            if block[1] - b_lo < SCAN_BELOW:
+                rows, sq = scan_radius(block[2][max(lo - b_lo, 0):], x, r2)
+                rows += max(lo - b_lo, 0)
+            else:
+                tree = block[3] if block[3] is not None else blocks.tree(block)
+                rows, sq = tree_radius(tree, block[2], x, r2, backend, lo - b_lo)
             if rows.shape[0]:
                 parts_ids.append(rows + b_lo)
                 parts_sq.append(sq)
