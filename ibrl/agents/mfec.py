@@ -38,7 +38,7 @@ from ibrl.agents.policies import EpsilonGreedy
 from ibrl.agents.updates import _check_gamma
 from ibrl.core.errors import ConfigError
 from ibrl.metrics import kdtree
-from ibrl.metrics.neighbour_index import BACKENDS, SCAN_BELOW, TreeBlocks, sq_dist, tree_knn_rows
+from ibrl.metrics.neighbour_index import PAD, BACKENDS, SCAN_BELOW, TreeBlocks, sq_dist, tree_knn_rows
 
 
 class ECTable:
@@ -99,19 +99,48 @@ class ECTable:
         if blocks.due(n):
             self._clean(blocks.absorb(self._read, 0, n))
         backend = blocks.impl
-        dirty = self._dirty
-        if backend == "numba":  # every tree and scan offers to one top-k list
-            best_sq, best_row, count = np.empty(k), np.empty(k, dtype=np.int64), 0
-            for block in blocks.blocks:
-                tree = block[3] if block[3] is not None else blocks.tree(block)
-                count = tree.knn_into(key, dirty[block[0] : block[1]], block[0], best_sq, best_row, count)
-            if self._n_dirty:
-                count = kdtree.rows_knn_into(self.keys, self._dirty_rows[: self._n_dirty], key, best_sq, best_row,
-                                             count)
-            if n > blocks.covered:
-                count = kdtree.scan_knn_into(self.keys[blocks.covered : n], key, blocks.covered, best_sq, best_row,
-                                             count)
-            return best_row, best_sq
+        if backend == "numba":
+            rows = self._propose_compiled(key, k)
+        else:
+            rows = self._propose_foreign(key, k, backend)
+        sq = sq_dist(self.keys[rows], key)  # the exact floats: the trees only proposed
+        order = np.lexsort((rows, sq))[:k]
+        return rows[order], sq[order]
+
+    def _propose_compiled(self, key: np.ndarray, k: int) -> np.ndarray:
+        """Rows among which are the ``k`` nearest: the compiled top-``k + 1`` (one list over every tree, dirty row and tail row).
+
+        Its sums may differ from :func:`sq_dist`'s in the last bits; unless
+        the ``k``-th and ``k + 1``-th are within a relative 1e-9 (a near
+        tie, where the two could swap), its top ``k`` are the exact top
+        ``k``; at a near tie every row within the padded ``k``-th distance
+        is proposed instead.
+        """
+        blocks, n, dirty = self._blocks, self.size, self._dirty
+        kk = min(k + 1, n)
+        best_sq, best_row, count = np.empty(kk), np.empty(kk, dtype=np.int64), 0
+        for block in blocks.blocks:
+            tree = block[3] if block[3] is not None else blocks.tree(block)
+            count = tree.knn_into(key, dirty[block[0] : block[1]], block[0], best_sq, best_row, count)
+        if self._n_dirty:
+            count = kdtree.rows_knn_into(self.keys, self._dirty_rows[: self._n_dirty], key, best_sq, best_row, count)
+        if n > blocks.covered:
+            count = kdtree.scan_knn_into(self.keys[blocks.covered : n], key, blocks.covered, best_sq, best_row, count)
+        if kk == k or best_sq[k] > best_sq[k - 1] * PAD:
+            return best_row[:k]
+        bound = best_sq[k - 1] * PAD
+        cand = []
+        for block in blocks.blocks:
+            rows = block[3].propose_radius(key, bound) + block[0]
+            cand.append(rows[~dirty[rows]] if self._n_dirty else rows)
+        if self._n_dirty:
+            cand.append(self._dirty_rows[: self._n_dirty])
+        cand.append(np.arange(blocks.covered, n, dtype=np.int64))
+        return np.concatenate(cand)
+
+    def _propose_foreign(self, key: np.ndarray, k: int, backend: str) -> np.ndarray:
+        """Rows among which are the ``k`` nearest, from scipy's or scikit-learn's trees (small blocks scanned)."""
+        blocks, n, dirty = self._blocks, self.size, self._dirty
         # foreign trees: gather every candidate row, then one distance pass and one exact (sq, row) sort
         cand = []
         for block in blocks.blocks:
@@ -126,10 +155,7 @@ class ECTable:
             cand.append(self._dirty_rows[: self._n_dirty])
         if n > blocks.covered:
             cand.append(np.arange(blocks.covered, n, dtype=np.int64))
-        rows = np.concatenate(cand) if len(cand) > 1 else cand[0]
-        sq = sq_dist(self.keys[rows], key)
-        order = np.lexsort((rows, sq))[:k]
-        return rows[order], sq[order]
+        return np.concatenate(cand) if len(cand) > 1 else cand[0]
 
     def _clean(self, start: int) -> None:
         """Rows from ``start`` on were just put in a fresh tree: they are no longer dirty."""

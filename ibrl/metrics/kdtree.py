@@ -7,11 +7,12 @@ empty), leaves hold at most ``leafsize`` points, and every node keeps its
 bounding box, so a query prunes by the box's distance.  The points are
 stored once more in leaf order, so a leaf scan reads contiguous memory.
 
-The queries are exact: a squared distance is summed feature by feature
-in order, as :func:`~ibrl.metrics.neighbour_index.sq_norm` sums it, so it
-is the same float, and a box is pruned only when its distance (a lower
-bound in floating point too: every term is no larger, summed in the same
-order) exceeds the bound.
+The queries *propose*: a squared distance here is summed feature by
+feature, which may differ in the last bits from numpy's ``einsum``, so the
+callers (:mod:`ibrl.metrics.neighbour_index`, :class:`ibrl.agents.mfec.ECTable`)
+pad their bounds by a relative 1e-9 and keep or drop each proposal by
+numpy's distance.  A box is pruned only when its distance (a lower bound
+of its points' sums in floating point too) exceeds the bound.
 
 ``numba`` is optional: :data:`AVAILABLE` is False when it is not installed
 or the environment variable ``IBRL_NO_NUMBA`` is set to a non-empty value
@@ -125,10 +126,10 @@ def _box_sq(box_lo, box_hi, node, x):
     return s
 
 
-def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, offset, out_ids, sq_at, base,
-                 count, labels, modulus, label):
-    """Append ``offset + row`` for rows ``>= min_row`` with ``sq <= r2`` to ``out_ids`` (at ``count``, any order),
-    each ``sq`` at ``sq_at[offset + row - base]``; returns the new count.
+def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_row, offset, out_ids, out_pts, count,
+                 labels, modulus, label):
+    """Append ``offset + row`` for rows ``>= min_row`` with ``sq <= r2`` to ``out_ids`` (at ``count``, any order)
+    and their points to ``out_pts``; returns the new count.
 
     If ``labels`` is not empty, only ids ``u`` with ``labels[u % modulus]``
     (``labels[u]`` if ``modulus`` is 0) equal to ``label`` are kept.
@@ -154,7 +155,7 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
             if row < min_row:
                 continue
             s = 0.0
-            for j in range(d):  # the order of neighbour_index.sq_norm, so the same float
+            for j in range(d):
                 g = pts[i, j] - x[j]
                 s += g * g
             if s <= r2:
@@ -162,13 +163,14 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
                 if labels.shape[0] and labels[u % modulus if modulus else u] != label:
                     continue
                 out_ids[count] = u
-                sq_at[u - base] = s
+                for j in range(d):
+                    out_pts[count, j] = pts[i, j]
                 count += 1
     return count
 
 
-def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count, labels, modulus, label):
-    """:func:`_radius_into` by brute force over every row of ``points`` (rows in ascending order)."""
+def _scan_radius_into(points, x, r2, offset, out_ids, out_pts, count, labels, modulus, label):
+    """:func:`_radius_into` by brute force over every row of ``points``."""
     n, d = points.shape
     for i in range(n):
         s = 0.0
@@ -180,7 +182,8 @@ def _scan_radius_into(points, x, r2, offset, out_ids, sq_at, base, count, labels
             if labels.shape[0] and labels[u % modulus if modulus else u] != label:
                 continue
             out_ids[count] = u
-            sq_at[u - base] = s
+            for j in range(d):
+                out_pts[count, j] = points[i, j]
             count += 1
     return count
 
@@ -275,7 +278,7 @@ _NO_LABELS = np.empty(0, dtype=np.int64)
 
 
 class ArrayKDTree:
-    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``), queried exactly.
+    """A k-d tree over ``points`` (``(n, d)`` float64, ``n >= 1``) whose queries propose candidates.
 
     Plain arrays only, so it pickles; built and queried by compiled code
     when :data:`AVAILABLE` (pure Python otherwise: correct, but slow; the
@@ -288,26 +291,19 @@ class ArrayKDTree:
         self.perm, self.pts, self.starts, self.ends, self.children, self.box_lo, self.box_hi = _build(points, leafsize)
         self.n = points.shape[0]
 
-    def radius_into(self, x, r2, min_row, offset, out_ids, sq_at, base, count, labels=_NO_LABELS, modulus=0,
+    def radius_into(self, x, r2, min_row, offset, out_ids, out_pts, count, labels=_NO_LABELS, modulus=0,
                     label=0) -> int:
         """See :func:`_radius_into`."""
         return _radius_into(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
-                            x, r2, min_row, offset, out_ids, sq_at, base, count, labels, modulus, label)
+                            x, r2, min_row, offset, out_ids, out_pts, count, labels, modulus, label)
 
     def knn_into(self, x, skip, offset, best_sq, best_row, count) -> int:
         """See :func:`_knn_into`."""
         return _knn_into(self.pts, self.perm, self.starts, self.ends, self.children, self.box_lo, self.box_hi,
                          x, skip, offset, best_sq, best_row, count)
 
-    def query_radius(self, x: np.ndarray, r2: float, min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """``(rows, sq)``: rows ``>= min_row`` with squared distance ``sq <= r2`` to ``x``, rows ascending (exact)."""
-        out, sq_at = np.empty(self.n, dtype=np.int64), np.empty(self.n)
-        count = self.radius_into(x, r2, min_row, 0, out, sq_at, 0, 0)
-        rows = np.sort(out[:count])
-        return rows, sq_at[rows]
-
-    def query_knn(self, x: np.ndarray, k: int, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(rows, sq)`` of the ``min(k, rows not skipped)`` nearest rows not in ``skip`` (bool ``(n,)``), by ``(sq, row)``."""
-        best_sq, best_row = np.empty(k), np.empty(k, dtype=np.int64)
-        count = self.knn_into(x, skip, 0, best_sq, best_row, 0)
-        return best_row[:count], best_sq[:count]
+    def propose_radius(self, x: np.ndarray, r2: float, min_row: int = 0) -> np.ndarray:
+        """Rows ``>= min_row`` whose summed squared distance to ``x`` is ``<= r2``: int64, any order."""
+        out, pts = np.empty(self.n, dtype=np.int64), np.empty((self.n, x.shape[0]))
+        count = self.radius_into(x, r2, min_row, 0, out, pts, 0)
+        return out[:count].copy()

@@ -11,12 +11,12 @@ geometrically from the oldest, each id is rebuilt into a tree O(log N)
 times, and a query costs O(log N) tree queries plus ``tail`` scanned
 rows, sublinear in N.
 
-The answer is exact: every distance is the float :func:`sq_dist` computes
-(summed feature by feature, in order), the function the metrics'
+The answer is exact: the trees only propose candidates (their bound
+padded by a relative 1e-9, far more than the last-bit differences of a
+sum taken in another order), and every candidate is kept or dropped by the
+squared distance :func:`sq_dist` computes, the function the metrics'
 brute-force references use, so indexed and reference scores agree bit for
-bit on which pairs are within reach.  The compiled tree sums in that same
-order; scipy's and scikit-learn's trees only propose candidates (their
-radius padded by a relative 1e-9), kept or dropped by :func:`sq_dist`.
+bit on which pairs are within reach and on their distances.
 
 Trees come from ``backend``: ``"numba"`` (:class:`~ibrl.metrics.kdtree.ArrayKDTree`,
 compiled by the optional ``fast`` extra: about a µs per query plus its
@@ -39,7 +39,8 @@ from ibrl.core.errors import ConfigError
 from ibrl.metrics import kdtree
 
 BACKENDS = ("auto", "numba", "scipy", "sklearn")
-_PAD = 1.0 + 1e-9
+#: relative padding of the bounds the trees are queried with (their sums' last bits may differ from sq_dist's)
+PAD = _PAD = 1.0 + 1e-9
 #: blocks smaller than this are scanned, not queried, by the foreign trees (a call costs tens of µs)
 SCAN_BELOW = 4096
 _NO_LABELS = np.empty(0, dtype=np.int64)
@@ -55,19 +56,12 @@ def resolve_backend(backend: str) -> str:
 
 
 def sq_norm(diff: np.ndarray) -> np.ndarray:
-    """Squared Euclidean norm of each row of ``diff`` (``(m, d)``), summed feature by feature in order: float64 ``(m,)``.
+    """Squared Euclidean norm of each row of ``diff`` (``(m, d)``): float64 ``(m,)``.
 
-    The order is fixed (not numpy's pairwise or SIMD sums) so that compiled
-    code can compute the same float.
+    The one definition every path ranks by (``einsum``; compiled code sums
+    in its own order, so it only proposes candidates, see the module docstring).
     """
-    if diff.shape[1] == 0:
-        return np.zeros(diff.shape[0])
-    col = diff[:, 0]
-    sq = col * col
-    for j in range(1, diff.shape[1]):
-        col = diff[:, j]
-        sq += col * col
-    return sq
+    return np.einsum("ij,ij->i", diff, diff)
 
 
 def sq_dist(points: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -93,10 +87,10 @@ def build_tree(points: np.ndarray, backend: str):
 def tree_radius(tree, pts: np.ndarray, x: np.ndarray, r2: float, backend: str,
                 min_row: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``(rows, sq)``: rows ``>= min_row`` of the tree's points ``pts`` with ``sq_dist <= r2`` to ``x``, rows ascending."""
-    if backend == "numba":
-        return tree.query_radius(x, r2, min_row)
     radius = np.sqrt(r2) * _PAD
-    if backend == "scipy":
+    if backend == "numba":
+        rows = tree.propose_radius(x, r2 * _PAD, min_row)
+    elif backend == "scipy":
         rows = np.array(tree.query_ball_point(x, radius), dtype=np.int64)
     else:
         rows = tree.query_radius(x[None, :], radius)[0].astype(np.int64)
@@ -278,11 +272,12 @@ class RadiusIndex:
         return ids, sq
 
     def _query_compiled(self, read, x, r2, lo, hi, start, labels, modulus, label):
-        """:meth:`query` with every tree and the tail writing into one buffer: one sort, no concatenation."""
-        ids_buf, sq_at = getattr(self, "_ids_buf", None), getattr(self, "_sq_at", None)
-        if ids_buf is None or ids_buf.shape[0] < hi - lo:  # scratch, regrown geometrically
+        """:meth:`query` with every tree and the tail proposing into one buffer (ids and points), then one exact pass."""
+        ids_buf, pts_buf = getattr(self, "_ids_buf", None), getattr(self, "_pts_buf", None)
+        if ids_buf is None or ids_buf.shape[0] < hi - lo or pts_buf.shape[1] != x.shape[0]:  # scratch, regrown
             size = max(2 * (hi - lo), 1024)
-            self._ids_buf, self._sq_at = ids_buf, sq_at = np.empty(size, dtype=np.int64), np.empty(size)
+            self._ids_buf, self._pts_buf = ids_buf, pts_buf = np.empty(size, dtype=np.int64), np.empty((size, x.shape[0]))
+        bound = r2 * PAD
         count = 0
         blocks = self._blocks
         if labels is None:
@@ -290,16 +285,22 @@ class RadiusIndex:
         for block in blocks.blocks:
             if block[1] > lo:
                 tree = block[3] if block[3] is not None else blocks.tree(block)
-                count = tree.radius_into(x, r2, lo - block[0], block[0], ids_buf, sq_at, lo, count, labels, modulus,
+                count = tree.radius_into(x, bound, lo - block[0], block[0], ids_buf, pts_buf, count, labels, modulus,
                                          label)
         if hi > start:
-            count = kdtree.scan_radius_into(read(start, hi), x, r2, start, ids_buf, sq_at, lo, count, labels, modulus,
-                                            label)
-        ids = np.sort(ids_buf[:count])
-        return ids, sq_at[ids - lo if lo else ids]
+            count = kdtree.scan_radius_into(read(start, hi), x, bound, start, ids_buf, pts_buf, count, labels,
+                                            modulus, label)
+        if count == 0:
+            return np.empty(0, dtype=np.int64), np.empty(0)
+        cand = ids_buf[:count]
+        sq = sq_dist(pts_buf[:count], x)  # the exact floats; the compiled sums only proposed
+        near = sq <= r2
+        cand, sq = cand[near], sq[near]
+        order = np.argsort(cand)
+        return cand[order], sq[order]
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_ids_buf", "_sq_at")}  # scratch
+        return {k: v for k, v in self.__dict__.items() if k not in ("_ids_buf", "_pts_buf")}  # scratch
 
     def nbytes(self) -> int:
         """Bytes of the blocks' point copies (the trees' own nodes not counted)."""
