@@ -102,8 +102,7 @@ def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
     start = time.process_time()
     for j, key in enumerate(probes):
         for table in tables:
-            rows, _ = table.knn(key, k)
-            table.values[rows].mean()
+            table.values[table.neighbours(key, k)].mean()  # as MFECAgent.values_of
         tables[j % 2].write(key, 1.0, n + j)
     fast = (time.process_time() - start) / steps
     start = time.process_time()

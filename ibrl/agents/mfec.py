@@ -86,11 +86,20 @@ class ECTable:
         return self.keys[a:b]
 
     def knn(self, key: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(rows, sq)`` of the ``min(k, size)`` nearest live rows to ``key``, nearest first (ties: lower row first)."""
+        """``(rows, sq)`` of the ``min(k, size)`` nearest live rows to ``key``, nearest first (ties: lower row first).
+
+        ``sq`` is :func:`~ibrl.metrics.neighbour_index.sq_dist` of those rows.
+        """
+        key = np.ascontiguousarray(key, dtype=np.float64)
+        rows = self.neighbours(key, k)
+        return rows, sq_dist(self.keys[rows], key)
+
+    def neighbours(self, key: np.ndarray, k: int) -> np.ndarray:
+        """The rows of :meth:`knn` without their distances (what a value read needs): int64, nearest first."""
         n = self.size
         k = min(k, n)
         if k == 0:
-            return np.empty(0, dtype=np.int64), np.empty(0)
+            return np.empty(0, dtype=np.int64)
         key = np.ascontiguousarray(key, dtype=np.float64)
         blocks = self._blocks
         if self._n_dirty > max(self.tail, 4.0 * math.sqrt(n)):
@@ -100,21 +109,23 @@ class ECTable:
             self._clean(blocks.absorb(self._read, 0, n))
         backend = blocks.impl
         if backend == "numba":
-            rows = self._propose_compiled(key, k)
+            rows, exact = self._propose_compiled(key, k)
+            if exact:
+                return rows
         else:
             rows = self._propose_foreign(key, k, backend)
         sq = sq_dist(self.keys[rows], key)  # the exact floats: the trees only proposed
-        order = np.lexsort((rows, sq))[:k]
-        return rows[order], sq[order]
+        return rows[np.lexsort((rows, sq))[:k]]
 
-    def _propose_compiled(self, key: np.ndarray, k: int) -> np.ndarray:
-        """Rows among which are the ``k`` nearest: the compiled top-``k + 1`` (one list over every tree, dirty row and tail row).
+    def _propose_compiled(self, key: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
+        """``(rows, exact)``: the compiled top ``k + 1`` (one list over every tree, dirty row and tail row).
 
-        Its sums may differ from :func:`sq_dist`'s in the last bits; unless
-        the ``k``-th and ``k + 1``-th are within a relative 1e-9 (a near
-        tie, where the two could swap), its top ``k`` are the exact top
-        ``k``; at a near tie every row within the padded ``k``-th distance
-        is proposed instead.
+        Its sums may differ from :func:`sq_dist`'s in the last bits, which
+        can reorder only sums within a relative 1e-9 of each other.  If each
+        of the ``k + 1`` exceeds the one before by more (no near tie), its
+        first ``k`` are the exact answer, in the exact order: ``exact`` is
+        True.  Otherwise the rows proposed are every row within the padded
+        ``k``-th sum, to be ranked by :func:`sq_dist` (``exact`` False).
         """
         blocks, n, dirty = self._blocks, self.size, self._dirty
         kk = min(k + 1, n)
@@ -126,8 +137,8 @@ class ECTable:
             count = kdtree.rows_knn_into(self.keys, self._dirty_rows[: self._n_dirty], key, best_sq, best_row, count)
         if n > blocks.covered:
             count = kdtree.scan_knn_into(self.keys[blocks.covered : n], key, blocks.covered, best_sq, best_row, count)
-        if kk == k or best_sq[k] > best_sq[k - 1] * PAD:
-            return best_row[:k]
+        if kdtree.separated(best_sq, count, PAD):
+            return best_row[:k], True
         bound = best_sq[k - 1] * PAD
         cand = []
         for block in blocks.blocks:
@@ -136,7 +147,7 @@ class ECTable:
         if self._n_dirty:
             cand.append(self._dirty_rows[: self._n_dirty])
         cand.append(np.arange(blocks.covered, n, dtype=np.int64))
-        return np.concatenate(cand)
+        return np.concatenate(cand), False
 
     def _propose_foreign(self, key: np.ndarray, k: int, backend: str) -> np.ndarray:
         """Rows among which are the ``k`` nearest, from scipy's or scikit-learn's trees (small blocks scanned)."""
@@ -296,7 +307,7 @@ class MFECAgent(BaseAgent):
             elif table.size == 0:
                 q[a] = float(self.fallback)
             else:
-                rows, _ = table.knn(key, self.k)
+                rows = table.neighbours(key, self.k)
                 q[a] = float(table.values[rows].mean())
                 table.last_used[rows] = self._clock
         return q

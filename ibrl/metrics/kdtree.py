@@ -262,7 +262,16 @@ def _rows_knn_into(points, rows, x, best_sq, best_row, count):
     return count
 
 
+def _separated(best_sq, count, pad):
+    """Whether each of the first ``count`` sums exceeds the one before by more than the relative ``pad``."""
+    for i in range(1, count):
+        if not best_sq[i] > best_sq[i - 1] * pad:
+            return False
+    return True
+
+
 if AVAILABLE:
+    _separated = numba.njit(cache=True)(_separated)
     _swap = numba.njit(cache=True, inline="always")(_swap)
     _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
     _offer = numba.njit(cache=True, inline="always")(_offer)
@@ -271,7 +280,7 @@ if AVAILABLE:
         for f in (_build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into))
 
 #: brute-force scans with the trees' conventions (compiled when AVAILABLE)
-scan_radius_into, scan_knn_into, rows_knn_into = _scan_radius_into, _scan_knn_into, _rows_knn_into
+scan_radius_into, scan_knn_into, rows_knn_into, separated = _scan_radius_into, _scan_knn_into, _rows_knn_into, _separated
 
 
 _NO_LABELS = np.empty(0, dtype=np.int64)

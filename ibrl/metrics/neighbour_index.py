@@ -38,6 +38,11 @@ import numpy as np
 from ibrl.core.errors import ConfigError
 from ibrl.metrics import kdtree
 
+try:  # np.einsum without its Python wrapper (about 2 µs a call on small arrays); the same function
+    from numpy._core._multiarray_umath import c_einsum as _c_einsum
+except ImportError:  # pragma: no cover - numpy moved it
+    _c_einsum = np.einsum
+
 BACKENDS = ("auto", "numba", "scipy", "sklearn")
 #: relative padding of the bounds the trees are queried with (their sums' last bits may differ from sq_dist's)
 PAD = _PAD = 1.0 + 1e-9
@@ -61,7 +66,7 @@ def sq_norm(diff: np.ndarray) -> np.ndarray:
     The one definition every path ranks by (``einsum``; compiled code sums
     in its own order, so it only proposes candidates, see the module docstring).
     """
-    return np.einsum("ij,ij->i", diff, diff)
+    return _c_einsum("ij,ij->i", diff, diff)
 
 
 def sq_dist(points: np.ndarray, x: np.ndarray) -> np.ndarray:
