@@ -19,14 +19,15 @@ brute-force references use, so indexed and reference scores agree bit for
 bit on which pairs are within reach and on their distances.
 
 Trees come from ``backend``: ``"numba"`` (:class:`~ibrl.metrics.kdtree.ArrayKDTree`,
-compiled by the optional ``fast`` extra: about a µs per query plus its
-candidates), ``"scipy"`` (:class:`scipy.spatial.cKDTree`: a few µs more,
-most of it turning its Python list into an array), ``"sklearn"``
-(:class:`sklearn.neighbors.KDTree`: same answers, but each call validates
-its input, ≈ 60 µs) or ``"auto"`` (numba when
-:data:`ibrl.metrics.kdtree.AVAILABLE`, else scipy).  Trees are caches:
-``__getstate__`` drops them and they are rebuilt, identically, on the
-next query.
+compiled by the optional ``fast`` extra: every block and the tail propose
+into one buffer, a few µs a query), ``"scipy"``
+(:class:`scipy.spatial.cKDTree`: tens of µs a call, much of it turning its
+Python list into an array, so blocks under :data:`SCAN_BELOW` ids are
+scanned instead), ``"sklearn"`` (:class:`sklearn.neighbors.KDTree`: same
+answers, but each call validates its input, ≈ 60 µs) or ``"auto"`` (numba
+when :data:`ibrl.metrics.kdtree.AVAILABLE`, else scipy).  Every backend
+gives the same answers.  Trees are caches: ``__getstate__`` drops them and
+they are rebuilt, identically, on the next query.
 """
 
 from __future__ import annotations
@@ -112,8 +113,8 @@ def tree_knn_rows(tree, x: np.ndarray, k: int, backend: str, skip: np.ndarray | 
 
     The foreign trees' own distances are not :func:`sq_dist`'s floats, so
     the caller ranks the rows by :func:`sq_dist` (exact up to the trees'
-    last-bit ties at the ``k``-th distance).  The compiled tree ranks
-    exactly itself: :meth:`~ibrl.metrics.kdtree.ArrayKDTree.query_knn`.
+    last-bit ties at the ``k``-th distance).  The compiled tree is queried
+    through :meth:`~ibrl.metrics.kdtree.ArrayKDTree.knn_into` instead.
     """
     n_skip = 0 if skip is None else int(np.count_nonzero(skip))
     want = min(k + n_skip, tree.n if backend == "scipy" else tree.data.shape[0])
