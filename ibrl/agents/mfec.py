@@ -115,6 +115,9 @@ class ECTable:
         else:
             rows = self._propose_foreign(key, k, backend)
         sq = sq_dist(self.keys[rows], key)  # the exact floats: the trees only proposed
+        if rows.shape[0] > 4 * k:  # many scanned rows: keep those within the k-th distance before the exact sort
+            near = sq <= np.partition(sq, k - 1)[k - 1]
+            rows, sq = rows[near], sq[near]
         return rows[np.lexsort((rows, sq))[:k]]
 
     def _propose_compiled(self, key: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
