@@ -16,7 +16,10 @@ time of this process, so a shared machine's other jobs count less):
   stored states *per action*: the ``k`` = 11 nearest neighbours of both
   actions plus the mean of their values, plus one write (the amortised
   episode-end update), against a brute-force kNN: squared distances to
-  every stored row in one numpy expression and an ``argpartition``;
+  every stored row in one numpy expression (``((keys - key) ** 2).sum(1)``;
+  an ``einsum`` over the rows is about 1.7x faster on a 2-core x86 VM, so
+  the speed-up against that brute force is about 1.7x lower) and an
+  ``argpartition``;
 * ``nsm binned``: append + ``sparse_scores`` of NSM on 8-level binned
   features, against its ``reference_scores``.
 
