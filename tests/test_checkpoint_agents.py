@@ -109,8 +109,6 @@ def test_every_registered_agent_round_trips_and_continues_identically(tmp_path, 
     loaded = check_round_trip(agent, env, tmp_path)
     if case == "nsm top-K suffix index":
         assert getattr(loaded.metric, "_top_k_state", None) is not None  # the suffix index was in the file
-    if name == "kernel":
-        assert loaded.metric._index._tree is not None  # rebuilt from the stored block, not read from the file
 
 
 @pytest.mark.parametrize("case", list(INSTANCE_CASES))
@@ -139,12 +137,12 @@ def test_phototaxis_agent_and_the_reflex_arbiter_round_trip(tmp_path):
 def test_mfec_tree_is_rebuilt_exactly_with_dirty_rows_and_ties(tmp_path):
     """An LRU table past its capacity (overwritten rows are dirty) gives the same neighbours after a round trip."""
     rng = np.random.default_rng(0)
-    table = ECTable(dim=2, capacity=64, min_tail=20, tail_factor=0.0)
+    table = ECTable(dim=2, capacity=64, tail=20, growth=4.0)
     for clock in range(300):  # integer grid points: many equal distances; 144 keys evict from 64 rows
         table.write(rng.integers(0, 12, 2).astype(float), float(rng.random()), clock)
         table.knn(rng.integers(0, 12, 2).astype(float), 5)
-    rebuilds = table._block_n, table._n_dirty
-    assert table._tree is not None and table._n_dirty > 0
+    dirty = table._n_dirty
+    assert table._blocks.blocks and dirty > 0  # trees built, and rows overwritten since
     from ibrl.core.persistence import load_state, save_state
 
     save_state(tmp_path / "table", table, kind="test")
@@ -155,7 +153,7 @@ def test_mfec_tree_is_rebuilt_exactly_with_dirty_rows_and_ties(tmp_path):
             rows, sq = table.knn(key, k)
             rows2, sq2 = back.knn(key, k)
             assert rows.tolist() == rows2.tolist() and sq.tobytes() == sq2.tobytes()
-    assert (back._block_n, back._n_dirty) == rebuilds  # the queries ran on the rebuilt tree, not a newer one
+    assert back._n_dirty == dirty  # the queries ran on trees of the same blocks, not on a fresh rebuild
 
 
 @pytest.mark.parametrize("keys", [

@@ -96,6 +96,7 @@ BUILTIN_CLASSES: tuple[str, ...] = (
     "ibrl.metrics.kernel:RBFMetric",
     "ibrl.metrics.kernel:HammingMetric",
     "ibrl.metrics.neighbour_index:RadiusIndex",
+    "ibrl.metrics.neighbour_index:TreeBlocks",
     "ibrl.metrics.suffix_index:SuffixIndex",
     "ibrl.envs.khepera.behaviours:ReflexAvoidance",
     "ibrl.envs.khepera.behaviours:Phototaxis",
