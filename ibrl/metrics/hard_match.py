@@ -17,6 +17,7 @@ the newest instance opens one".
 from __future__ import annotations
 
 import abc
+import copy
 import math
 from typing import Sequence
 
@@ -26,6 +27,7 @@ from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Neighbourhood
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.float_features import warn_if_float_features
+from ibrl.metrics import _topk_kernels
 from ibrl.metrics.suffix_index import SuffixIndex
 
 
@@ -136,8 +138,16 @@ class HardMatchMetric(HistoryMetric):
     def uniform_weight(self, chain) -> float | None:
         """``w`` if every matching pair in ``chain`` has the same weight (the score is then a function of the match length), else None.
 
-        The top-K path (:meth:`top_k`) needs it; None makes :meth:`top_k`
-        decline.  Default None.
+        Default None: :meth:`top_k` then asks :meth:`local_weights`.
+        """
+        return None
+
+    def local_weights(self, chain) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(local, table)`` when ``w(i, t) = table[number of equal features among local]``, else None.
+
+        ``local`` (int64) are feature indices, ``table`` (float64, non-decreasing)
+        the weights by count.  The top-K path then scores runs exactly and
+        prunes with the bound ``m * table[-1]``.  Default None.
         """
         return None
 
@@ -146,46 +156,89 @@ class HardMatchMetric(HistoryMetric):
 
     #: The top-K path takes over once the dense path's mean number of candidates per step (a
     #: running mean over about 256 steps) exceeds this; 0: from the first call.  Below it the
-    #: dense path is the faster one (pure Python structure vs a few numpy gathers).
+    #: dense path is the faster one (a few numpy gathers against the index's fixed cost).
     top_k_after_candidates: float = 512.0
 
     def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
         """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
 
         Same ids, scores, order and tie rule (ties towards the most recent),
-        computed from a :class:`~ibrl.metrics.suffix_index.SuffixIndex` over
-        the chain's key symbols without scoring every candidate.
+        computed from a suffix index over the chain's key symbols
+        (:class:`~ibrl.metrics.suffix_index.SuffixIndex`, or its compiled
+        twin :class:`~ibrl.metrics._topk_kernels.ArraySuffixIndex` when numba
+        is installed) without scoring every candidate.  When the score is a
+        function of the match length (:meth:`uniform_weight`) a level
+        yields its most recent positions only; with weights that vary
+        (:meth:`local_weights`, wnnm with local features) each level is
+        scored exactly until the bound ``m * max weight`` of the next
+        level falls below the K-th held score.
 
-        Declines (returns None, the caller then takes the dense path) when
-        the score is not a function of the match length
-        (:meth:`uniform_weight` is None, e.g. wnnm with local features that
-        count), with ``include_current=False``, with more than 512 cache
-        slots per index state (``n_pools * (k + 1)``), and on a chain with a
-        ``capacity``: a held instance's score may depend on evicted
-        instances (see :mod:`ibrl.metrics.base`), so an index over the held
-        window could not be exact, and one over the whole history would
-        defeat the capacity.  It also declines while the stream is not
-        aliased enough to pay for the index: until the dense path's mean
-        candidate count exceeds :attr:`top_k_after_candidates` (it runs the
-        dense path itself to count them).  Then it builds the index from the
-        whole chain, drops the dense path's state (a later ``scores()``
-        rebuilds it) and answers from then on, for this chain.  Both paths
-        are exact, so the switch changes no result.  Incremental when called
-        after every append (the index catches up lazily).
+        Declines (returns None, the caller then takes the dense path) with
+        ``include_current=False``, with weights that are neither (or all
+        zero), with more than 512 cache slots per index state
+        (``n_pools * (k + 1)``), and on a chain with a ``capacity``: a held
+        instance's score may depend on evicted instances (see
+        :mod:`ibrl.metrics.base`), so an index over the held window alone
+        could not be exact; the dense path is, and is what runs there.  It
+        also declines while the stream is not aliased enough to pay for the
+        index: until the dense path's mean candidate count exceeds
+        :attr:`top_k_after_candidates` (it runs the dense path itself to
+        count them).  Then it builds the index from the whole chain, drops
+        the dense path's state (a later ``scores()`` rebuilds it) and
+        answers from then on.  Both paths are exact, so the switch changes
+        no result.  Incremental when called after every append (the index
+        catches up lazily).  The index is not saved with the metric
+        (``__getstate__``): it is rebuilt from the chain at the next call.
         """
-        w = self.uniform_weight(chain)
         per_action = pool == "per_action"
-        if (w is None or not (w > 0) or not self.include_current or chain.capacity is not None or len(chain) == 0
-                or (chain.n_actions if per_action else 1) * (k + 1) > 512):
+        if not self.include_current or chain.capacity is not None or len(chain) == 0 \
+                or (chain.n_actions if per_action else 1) * (k + 1) > 512:
             return None
-        state = getattr(self, "_top_k_state", None)
-        if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
-            if self.top_k_after_candidates > 0 and not self._aliased_enough(chain):
+        w = self.uniform_weight(chain)
+        local = None
+        if w is None:
+            local = self.local_weights(chain)
+            if local is None or not local[1][-1] > 0:
                 return None
-            state = self._top_k_state = self._start_top_k(chain, k, pool, w)
+        elif not w > 0:
+            return None
+        state = self.__dict__.get("_top_k_state")
+        if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
+            if (self.top_k_after_candidates > 0 and self.__dict__.get("_top_k_chosen") != (k, pool)
+                    and not self._aliased_enough(chain)):
+                return None
+            self._top_k_chosen = (k, pool)  # plain data: after a restore, rebuild without waiting again
+            state = self._top_k_state = self._start_top_k(chain, k, pool)
             for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
                 # the dense path's state, rebuilt (from chain.start) if ever asked for again
                 self.__dict__.pop(name, None)
+        index = state["index"]
+        if state["t"] < chain.newest:
+            self._top_k_catch_up(chain, state, per_action)
+        episode_length = chain.newest - state["episode_start"] + 1
+        n_actions = chain.n_actions
+        if state["compiled"]:
+            if local is None:
+                ids, lengths, bounds = index.neighbours(episode_length, k, per_action)
+                levels = state["levels"]
+                if lengths.shape[0] and lengths.max() >= levels.shape[0]:
+                    levels = state["levels"] = _extend_levels(levels, int(lengths.max()), w)
+                scores = levels[lengths]
+            else:
+                ids, scores, bounds = index.neighbours_local(episode_length, k, per_action, chain.features_buf, *local)
+            if not per_action:
+                return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
+            cut = bounds.tolist()
+            return Neighbourhood(tuple(ids[cut[a] : cut[a + 1]] for a in range(n_actions)),
+                                 tuple(scores[cut[a] : cut[a + 1]] for a in range(n_actions)), False)
+        if local is None:
+            held = index.query(episode_length, state["level_scores"], w)
+        else:
+            held = index.query_local(episode_length, _run_scorer(chain, *local), float(local[1][-1]))
+        return _neighbourhood(held, k, per_action, n_actions)
+
+    def _top_k_catch_up(self, chain, state: dict, per_action: bool) -> None:
+        """Add every instance appended since the index last saw the chain."""
         index, symbols, key = state["index"], state["symbols"], self.key
         for u in range(state["t"] + 1, chain.end):
             action = int(chain.actions_buf[u])
@@ -197,8 +250,6 @@ class HardMatchMetric(HistoryMetric):
                 symbol = symbols[k_u] = len(symbols)
             index.add(symbol, action if per_action else 0)
             state["t"] = u
-        held = index.query(chain.newest - state["episode_start"] + 1, state["level_scores"], w)
-        return _neighbourhood(held, k, per_action, chain.n_actions)
 
     def _aliased_enough(self, chain) -> bool:
         """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
@@ -211,17 +262,33 @@ class HardMatchMetric(HistoryMetric):
         self._candidates_mean = mean
         return mean[1] > self.top_k_after_candidates
 
-    def _start_top_k(self, chain, k: int, pool: str, w: float) -> dict:
+    def _start_top_k(self, chain, k: int, pool: str) -> dict:
         self._start_keys(chain)
         per_action = pool == "per_action"
-        index = SuffixIndex(chain.n_actions if per_action else 1, k if per_action else k + 1)
+        n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
+        compiled = _topk_kernels.AVAILABLE
+        index = _topk_kernels.ArraySuffixIndex(n_pools, cache) if compiled else SuffixIndex(n_pools, cache)
         return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
-                "episode_start": chain.start, "level_scores": [0.0]}
+                "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1), "compiled": compiled}
 
     def top_k_touched(self) -> int:
         """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
         state = getattr(self, "_top_k_state", None)
         return 0 if state is None else state["index"].touched
+
+    def __getstate__(self) -> dict:
+        """The metric's state for pickling and saving, without the top-K index (not plain data; rebuilt from the chain)."""
+        state = dict(self.__dict__)
+        state.pop("_top_k_state", None)
+        return state
+
+    def __deepcopy__(self, memo):
+        """An in-memory copy keeps the top-K index (``__getstate__`` drops it for files and pickles)."""
+        clone = object.__new__(type(self))
+        memo[id(self)] = clone
+        for name, value in self.__dict__.items():
+            clone.__dict__[name] = copy.deepcopy(value, memo)
+        return clone
 
     def index_size(self) -> int:
         """Number of time ids held by the hash index (for memory accounting)."""
@@ -233,6 +300,31 @@ class HardMatchMetric(HistoryMetric):
         state = getattr(self, "_top_k_state", None)
         suffix = 0 if state is None else state["index"].nbytes()
         return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
+
+
+def _extend_levels(levels: np.ndarray, need: int, w: float) -> np.ndarray:
+    """``levels`` (``levels[m]`` = the float sum of ``m`` weights ``w``, added one at a time as the dense path does) up to ``need``."""
+    grown = np.empty(max(need + 1, 2 * levels.shape[0]), dtype=np.float64)
+    grown[: levels.shape[0]] = levels
+    acc = float(levels[-1])
+    for m in range(levels.shape[0], grown.shape[0]):
+        acc = acc + w
+        grown[m] = acc
+    return grown
+
+
+def _run_scorer(chain, local: np.ndarray, table: np.ndarray):
+    """``run_score(i, m)`` for :meth:`SuffixIndex.query_local`: the dense path's float sum along the run, oldest pair first."""
+    features, cols, weights, t = chain.features_buf, local.tolist(), table.tolist(), chain.newest
+
+    def run_score(i: int, m: int) -> float:
+        acc = 0.0
+        for j in range(m - 1, -1, -1):
+            a, b = features[i - j].tolist(), features[t - j].tolist()
+            acc = acc + weights[sum(1 for f in cols if a[f] == b[f])]
+        return acc
+
+    return run_score
 
 
 def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Neighbourhood:
@@ -415,6 +507,13 @@ class WNNMMetric(HardMatchMetric):
         if chain.n_features == len(self._resolve(chain)) or self.local_weight == 0:
             return float(self.base_weight)  # what the dense path adds: base + local * 0
         return None
+
+    def local_weights(self, chain) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(local feature indices, base + local_weight * arange(n_local + 1))``: the dense path's own weight table."""
+        glob = set(self._resolve(chain).tolist())
+        local = [f for f in range(chain.n_features) if f not in glob]
+        table = self.base_weight + self.local_weight * np.arange(len(local) + 1, dtype=np.float64)
+        return np.asarray(local, dtype=np.int64), table
 
     def _start_keys(self, chain) -> None:
         self._global = self._resolve(chain)

@@ -379,6 +379,57 @@ class SuffixIndex:
         self.touched = touched
         return held_ids, held_scores
 
+    def query_local(self, episode_length: int, run_score, wmax: float) -> tuple[list, list]:
+        """As :meth:`query`, for scores that vary within a level (WNNM with local features).
+
+        ``run_score(i, m)`` is the exact score of position ``i`` whose match
+        with the newest is ``m`` long.  Every position of a level is scored,
+        levels deepest first, until each pool holds ``cache`` and the
+        level's bound falls below its worst held score: ``m * wmax`` raised
+        by a relative ``4 m 2**-53`` (``wmax`` the largest weight; the
+        margin covers the rounding of any float sum of ``m`` weights <=
+        ``wmax``).  Zero scores are no candidates.  Lists ordered by
+        descending (score, position).
+        """
+        length, link, pools = self.length, self.link, self.pools
+        cache, last, newest = self.cache, self.last, self.size - 1
+        held = [[] for _ in range(self.n_pools)]  # (score, position), best first
+        closed = [False] * self.n_pools
+        n_open, touched = self.n_pools, 0
+        v = last
+        while length[link[v]] >= episode_length:
+            v = link[v]
+        m, prev = episode_length, -1
+        while v > 0 and n_open:
+            bound = m * wmax * (1.0 + 4.0 * m * 2.0**-53)
+            for p in range(self.n_pools):
+                if not closed[p] and len(held[p]) == cache and bound < held[p][-1][0]:
+                    closed[p] = True
+                    n_open -= 1
+            if not n_open:
+                break
+            if v != last or self.first_child[v] != -1:
+                found = self._positions(v, prev, newest)
+                touched += len(found)
+                for i in found:
+                    p = pools[i] - 1
+                    if p < 0 or closed[p]:
+                        continue
+                    s = run_score(i, m)
+                    if s <= 0.0:
+                        continue
+                    mine = held[p]
+                    if len(mine) == cache and (s, i) < mine[-1]:
+                        continue
+                    mine.append((s, i))
+                    mine.sort(reverse=True)
+                    del mine[cache:]
+            prev = v
+            v = link[v]
+            m = length[v]
+        self.touched = touched
+        return [[i for _, i in mine] for mine in held], [[s for s, _ in mine] for mine in held]
+
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""
         arrays = (self.length, self.link, self.first_symbol, self.first_target, self.edge_head, self.first_child,
