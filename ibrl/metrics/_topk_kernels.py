@@ -43,7 +43,8 @@ N_COLS = 9
 # columns of ``ed``
 ESYM, ETGT, ENEXT = range(3)
 # entries of ``meta``
-M_STATES, M_EDGES, M_CACHES, M_LAST, M_SIZE, M_TOUCHED = range(6)
+M_STATES, M_EDGES, M_CACHES, M_LAST, M_SIZE, M_TOUCHED, M_POOLS, M_CACHE, M_BLOCK, M_K, M_PER_ACTION = range(11)
+N_META = 11
 
 
 def _jit(fn):
@@ -51,32 +52,42 @@ def _jit(fn):
 
 
 # ------------------------------------------------------------------ growth
+# Kernels never allocate the index's arrays (returning new arrays to Python costs more than the
+# work of a step): :func:`_room` checks, read-only, that one add fits, and the caller grows first.
 @_jit
-def _rows(a, need):
-    """``a`` with at least ``need`` rows (grown by a quarter: allocated bytes stay close to used ones)."""
-    n = a.shape[0]
-    if need <= n:
-        return a
-    grown = np.empty((max(need, n + n // 4 + 64), a.shape[1]), dtype=a.dtype)
-    grown[:n] = a
-    return grown
-
-
-@_jit
-def _cells(a, need):
-    n = a.shape[0]
-    if need <= n:
-        return a
-    grown = np.zeros(max(need, n + n // 4 + 256), dtype=a.dtype)
-    grown[:n] = a
-    return grown
+def _room(st, ed, root, caches, meta, symbol, cache, block_size):
+    """Whether :func:`_add` with ``symbol`` fits in the arrays as they are (an upper bound of what it writes)."""
+    if meta[M_STATES] + 2 > st.shape[0]:
+        return False
+    edges = 0
+    p = meta[M_LAST]
+    while p != -1:
+        q = _target(st, ed, root, p, symbol)
+        if q != -1:
+            if st[q, FTGT] != -1:  # a clone copies q's transitions
+                edges += 1
+                e = st[q, EHEAD]
+                while e != -1:
+                    edges += 1
+                    e = ed[e, ENEXT]
+            break
+        edges += 1
+        p = st[p, LINK]
+    if meta[M_EDGES] + edges > ed.shape[0]:
+        return False
+    blocks = 1  # a clone's copy
+    x = meta[M_LAST]
+    while x > 0:
+        if st[x, BLOCK] <= -cache:
+            blocks += 1
+        x = st[x, LINK]
+    return meta[M_CACHES] + blocks * block_size <= caches.shape[0]
 
 
 # --------------------------------------------------------------- automaton
 @_jit
 def _new_state(st, meta, length, clone):
     x = meta[M_STATES]
-    st = _rows(st, x + 1)
     st[x, LEN] = length
     st[x, LINK] = -1
     st[x, FSYM] = 0
@@ -87,7 +98,7 @@ def _new_state(st, meta, length, clone):
     st[x, BLOCK] = -1
     st[x, CLONE] = clone
     meta[M_STATES] = x + 1
-    return st, x
+    return x
 
 
 @_jit
@@ -121,19 +132,17 @@ def _retarget(st, ed, root, state, symbol, target):
 def _add_edge(st, ed, root, meta, state, symbol, target):
     if state == 0:
         root[symbol] = target
-        return ed
+        return
     if st[state, FTGT] == -1:
         st[state, FSYM] = symbol
         st[state, FTGT] = target
-        return ed
+        return
     e = meta[M_EDGES]
-    ed = _rows(ed, e + 1)
     ed[e, ESYM] = symbol
     ed[e, ETGT] = target
     ed[e, ENEXT] = st[state, EHEAD]
     st[state, EHEAD] = e
     meta[M_EDGES] = e + 1
-    return ed
 
 
 @_jit
@@ -161,31 +170,30 @@ def _detach(st, child):
 @_jit
 def _extend(st, ed, root, caches, meta, symbol, block_size):
     last = meta[M_LAST]
-    st, cur = _new_state(st, meta, st[last, LEN] + 1, 0)
+    cur = _new_state(st, meta, st[last, LEN] + 1, 0)
     p = last
     q = -1
     while p != -1:
         q = _target(st, ed, root, p, symbol)
         if q != -1:
             break
-        ed = _add_edge(st, ed, root, meta, p, symbol, cur)
+        _add_edge(st, ed, root, meta, p, symbol, cur)
         p = st[p, LINK]
     if p == -1:
         _attach(st, cur, 0)
     elif st[p, LEN] + 1 == st[q, LEN]:
         _attach(st, cur, q)
     else:
-        st, clone = _new_state(st, meta, st[p, LEN] + 1, 1)
+        clone = _new_state(st, meta, st[p, LEN] + 1, 1)
         if st[q, FTGT] != -1:
-            ed = _add_edge(st, ed, root, meta, clone, st[q, FSYM], st[q, FTGT])
+            _add_edge(st, ed, root, meta, clone, st[q, FSYM], st[q, FTGT])
             e = st[q, EHEAD]
             while e != -1:
-                ed = _add_edge(st, ed, root, meta, clone, ed[e, ESYM], ed[e, ETGT])
+                _add_edge(st, ed, root, meta, clone, ed[e, ESYM], ed[e, ETGT])
                 e = ed[e, ENEXT]
         b = st[q, BLOCK]
         if b >= 0:  # the clone's subtree is q's plus cur's (cur holds nothing registered yet)
             nb = meta[M_CACHES]
-            caches = _cells(caches, nb + block_size)
             caches[nb : nb + block_size] = caches[b : b + block_size]
             meta[M_CACHES] = nb + block_size
             st[clone, BLOCK] = nb
@@ -200,7 +208,6 @@ def _extend(st, ed, root, caches, meta, symbol, block_size):
             _retarget(st, ed, root, p, symbol, clone)
             p = st[p, LINK]
     meta[M_LAST] = cur
-    return st, ed, caches
 
 
 # --------------------------------------------------------------- positions
@@ -224,7 +231,6 @@ def _positions(st, state, skip, below):
 @_jit
 def _make_big(st, caches, pools, meta, state, cache, block_size):
     b = meta[M_CACHES]
-    caches = _cells(caches, b + block_size)
     caches[b : b + block_size] = 0
     meta[M_CACHES] = b + block_size
     st[state, BLOCK] = b
@@ -238,12 +244,16 @@ def _make_big(st, caches, pools, meta, state, cache, block_size):
             n = caches[base]
             caches[base + 1 + n % cache] = i
             caches[base] = n + 1
-    return caches
 
 
 @_jit
 def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_size):
-    """Register the previous position in ``previous_pool`` (-1: none), then extend by ``symbol``."""
+    """Register the previous position in ``previous_pool`` (-1: none), then extend by ``symbol``.
+
+    Returns False, having changed nothing, when the arrays lack room (see :func:`_room`).
+    """
+    if not _room(st, ed, root, caches, meta, symbol, cache, block_size):
+        return False
     size = meta[M_SIZE]
     if size:
         i = size - 1
@@ -259,13 +269,13 @@ def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_
                     caches[base + 1 + n % cache] = i
                     caches[base] = n + 1
             elif b <= -cache:
-                caches = _make_big(st, caches, pools, meta, x, cache, block_size)
+                _make_big(st, caches, pools, meta, x, cache, block_size)
             else:
                 st[x, BLOCK] = b - 1
             x = st[x, LINK]
-    st, ed, caches = _extend(st, ed, root, caches, meta, symbol, block_size)
+    _extend(st, ed, root, caches, meta, symbol, block_size)
     meta[M_SIZE] = size + 1
-    return st, ed, caches
+    return True
 
 
 # ------------------------------------------------------------------- query
@@ -415,55 +425,132 @@ def _query_local(st, pools, meta, episode_length, n_pools, cache, features, loca
 
 
 @_jit
-def _flatten(out_ids, out_vals, out_n, per_action, k):
-    """The held lists in ``TopKSelector.select``'s order: ``(ids, vals, bounds)``, per pool ascending (score, recency).
+def _order(out_ids, out_n, per_action, k, pick_pool, pick_rank, bounds):
+    """Where each held entry goes in ``TopKSelector.select``'s order; returns the number of entries.
 
-    A global pool (``per_action`` False) with more than ``k`` held keeps
-    its best ``k``; with ``k`` or fewer it keeps them all, in time order.
+    Entry ``r`` of the output is held entry ``(pick_pool[r], pick_rank[r])``;
+    ``bounds[p] .. bounds[p + 1]`` is pool ``p``'s stretch, ascending
+    (score, recency).  A global pool (``per_action`` False) with more than
+    ``k`` held keeps its best ``k``; with ``k`` or fewer it keeps them all,
+    in time order.
     """
     n_pools = out_n.shape[0]
-    total = 0
-    for p in range(n_pools):
-        total += out_n[p]
-    if not per_action:
-        total = min(total, k)
-    ids = np.empty(total, dtype=np.int64)
-    vals = np.empty(total, dtype=out_vals.dtype)
-    bounds = np.zeros(n_pools + 1, dtype=np.int64)
+    bounds[0] = 0
     if per_action:
         at = 0
         for p in range(n_pools):
             n = out_n[p]
             for r in range(n):
-                ids[at + r] = out_ids[p, n - 1 - r]
-                vals[at + r] = out_vals[p, n - 1 - r]
+                pick_pool[at + r] = p
+                pick_rank[at + r] = n - 1 - r
             at += n
             bounds[p + 1] = at
-        return ids, vals, bounds
+        return at
     n = out_n[0]
     if n > k:
         for r in range(k):
-            ids[r] = out_ids[0, k - 1 - r]
-            vals[r] = out_vals[0, k - 1 - r]
+            pick_pool[r] = 0
+            pick_rank[r] = k - 1 - r
+        n = k
     else:
         order = np.argsort(out_ids[0, :n])
         for r in range(n):
-            ids[r] = out_ids[0, order[r]]
-            vals[r] = out_vals[0, order[r]]
-    bounds[1] = total
-    return ids, vals, bounds
+            pick_pool[r] = 0
+            pick_rank[r] = order[r]
+    bounds[1] = n
+    return n
+
+
+@_jit
+def _emit_levels(out_ids, out_m, out_n, per_action, k, levels, ids, vals, bounds, pick_pool, pick_rank):
+    """Fill ``ids``, ``vals`` (``levels[match length]``) and ``bounds``; returns -1, or the longest
+    match held when ``levels`` is too short for it (nothing usable written then)."""
+    n = _order(out_ids, out_n, per_action, k, pick_pool, pick_rank, bounds)
+    longest = -1
+    for r in range(n):
+        m = out_m[pick_pool[r], pick_rank[r]]
+        if m >= levels.shape[0] and m > longest:
+            longest = m
+    if longest >= 0:
+        return longest
+    for r in range(n):
+        p, j = pick_pool[r], pick_rank[r]
+        ids[r] = out_ids[p, j]
+        vals[r] = levels[out_m[p, j]]
+    return -1
+
+
+@_jit
+def _emit_scores(out_ids, out_s, out_n, per_action, k, ids, vals, bounds, pick_pool, pick_rank):
+    n = _order(out_ids, out_n, per_action, k, pick_pool, pick_rank, bounds)
+    for r in range(n):
+        p, j = pick_pool[r], pick_rank[r]
+        ids[r] = out_ids[p, j]
+        vals[r] = out_s[p, j]
+
+
+# The scratch matrix ``sc`` (int64, persistent): row 0 held ids (pool p's at p*cache ..), row 1 their
+# match lengths, rows 2-3 the output order (pool, rank), row 4 the count held per pool, row 5 the
+# output bounds.  One argument instead of six: a call costs per argument.
+R_IDS, R_LEN, R_PICK_POOL, R_PICK_RANK, R_COUNT, R_BOUNDS = range(6)
+
+
+@_jit
+def _step(st, ed, root, caches, pools, meta, sc, levels, ids, vals, symbol, previous_pool, episode_length):
+    """Add ``symbol`` (none if < 0), query the newest position and write the output: one call per agent step.
+
+    Returns -2 when the arrays lack room (nothing changed: grow, call again),
+    -1 when ``ids``/``vals``/``sc[R_BOUNDS]`` hold the answer, or the longest
+    held match when ``levels`` is too short for it (the query is in ``sc``:
+    extend ``levels`` and call :func:`_emit`).
+    """
+    n_pools, cache = meta[M_POOLS], meta[M_CACHE]
+    if symbol >= 0 and not _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK]):
+        return -2
+    w = n_pools * cache
+    out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
+    out_m = sc[R_LEN, :w].reshape((n_pools, cache))
+    _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, sc[R_COUNT, :n_pools])
+    return _emit(meta, sc, levels, ids, vals)
+
+
+@_jit
+def _emit(meta, sc, levels, ids, vals):
+    n_pools, cache = meta[M_POOLS], meta[M_CACHE]
+    w = n_pools * cache
+    out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
+    return _emit_levels(out_ids, sc[R_LEN, :w].reshape((n_pools, cache)), sc[R_COUNT, :n_pools], meta[M_PER_ACTION] != 0,
+                        meta[M_K], levels, ids, vals, sc[R_BOUNDS], sc[R_PICK_POOL], sc[R_PICK_RANK])
+
+
+@_jit
+def _step_local(st, ed, root, caches, pools, meta, sc, out_s, ids, vals, symbol, previous_pool, episode_length,
+                features, local, table):
+    """:func:`_step` for WNNM's varying weights (scores in ``out_s``, see :func:`_query_local`); returns -2 or -1."""
+    n_pools, cache = meta[M_POOLS], meta[M_CACHE]
+    if symbol >= 0 and not _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK]):
+        return -2
+    w = n_pools * cache
+    out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
+    out_n = sc[R_COUNT, :n_pools]
+    _query_local(st, pools, meta, episode_length, n_pools, cache, features, local, table, out_ids, out_s, out_n)
+    _emit_scores(out_ids, out_s, out_n, meta[M_PER_ACTION] != 0, meta[M_K], ids, vals, sc[R_BOUNDS],
+                 sc[R_PICK_POOL], sc[R_PICK_RANK])
+    return -1
 
 
 # ------------------------------------------------------------------- class
 class ArraySuffixIndex:
     """:class:`~ibrl.metrics.suffix_index.SuffixIndex` in numpy arrays with numba kernels (same answers).
 
-    ``add(symbol, previous_pool)`` as there; :meth:`neighbours` and
-    :meth:`neighbours_local` answer a query directly in the layout the
-    selector returns (see :func:`_flatten`).
+    Built for one request: ``n_pools`` pools (``n_actions`` per action, or
+    1), ``cache`` neighbours kept per pool, and the selector's ``k`` and
+    pool kind for the output order.  :meth:`add` appends a position;
+    :meth:`step` (optionally) appends one and answers the query, in the
+    layout ``TopKSelector.select`` returns.
     """
 
-    def __init__(self, n_pools: int, cache: int):
+    def __init__(self, n_pools: int, cache: int, k: int, per_action: bool):
         self.n_pools = n_pools
         self.cache = cache
         self.block_size = n_pools * (cache + 1)
@@ -473,12 +560,12 @@ class ArraySuffixIndex:
         self.root = np.full(16, -1, dtype=np.int32)
         self.caches = np.zeros(1024, dtype=np.int32)
         self.pools = np.zeros(1024, dtype=np.uint8 if n_pools < 255 else np.int32)
-        self.meta = np.zeros(6, dtype=np.int64)
+        self.meta = np.zeros(N_META, dtype=np.int64)
         self.meta[M_STATES] = 1
-        self.out_ids = np.zeros((n_pools, cache), dtype=np.int64)
-        self.out_m = np.zeros((n_pools, cache), dtype=np.int64)
+        self.meta[M_POOLS], self.meta[M_CACHE], self.meta[M_BLOCK] = n_pools, cache, self.block_size
+        self.meta[M_K], self.meta[M_PER_ACTION] = k, int(per_action)
+        self.sc = np.zeros((6, max(n_pools * cache, n_pools + 1)), dtype=np.int64)
         self.out_s = np.zeros((n_pools, cache), dtype=np.float64)
-        self.out_n = np.zeros(n_pools, dtype=np.int64)
 
     @property
     def size(self) -> int:
@@ -486,34 +573,88 @@ class ArraySuffixIndex:
 
     @property
     def touched(self) -> int:
+        """Positions the last query looked at."""
         return int(self.meta[M_TOUCHED])
 
-    def add(self, symbol: int, previous_pool: int) -> None:
-        """Append the next position with ``symbol`` (int >= 0); the previous one votes in ``previous_pool`` (-1: none)."""
+    def _prepare(self, symbol: int) -> None:
+        """Room in the arrays the Python side grows (the root column, the pools)."""
         if symbol >= self.root.shape[0]:
             grown = np.full(max(symbol + 1, 2 * self.root.shape[0]), -1, dtype=np.int32)
             grown[: self.root.shape[0]] = self.root
             self.root = grown
-        size = int(self.meta[M_SIZE])
-        if size >= self.pools.shape[0]:
-            grown = np.zeros(self.pools.shape[0] + self.pools.shape[0] // 4 + 1024, dtype=self.pools.dtype)
-            grown[: self.pools.shape[0]] = self.pools
-            self.pools = grown
-        self.st, self.ed, self.caches = _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta,
-                                             symbol, previous_pool, self.cache, self.block_size)
+        if self.meta[M_SIZE] >= self.pools.shape[0]:
+            self.pools = _grown(self.pools, self.pools.shape[0] + 1)
 
-    def neighbours(self, episode_length: int, k: int, per_action: bool):
-        """``(ids, match_lengths, bounds)`` of the newest position's neighbours (score = a function of the length)."""
-        _query(self.st, self.caches, self.pools, self.meta, episode_length, self.n_pools, self.cache,
-               self.out_ids, self.out_m, self.out_n)
-        return _flatten(self.out_ids, self.out_m, self.out_n, per_action, k)
+    def add(self, symbol: int, previous_pool: int) -> None:
+        """Append the next position with ``symbol`` (int >= 0); the previous one votes in ``previous_pool`` (-1: none)."""
+        self._prepare(symbol)
+        while not _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta, symbol, previous_pool,
+                       self.cache, self.block_size):
+            self._make_room()
 
-    def neighbours_local(self, episode_length: int, k: int, per_action: bool, features, local, table):
-        """``(ids, scores, bounds)`` with WNNM's varying weights (``features`` indexed by time id)."""
-        _query_local(self.st, self.pools, self.meta, episode_length, self.n_pools, self.cache, features, local,
-                     table, self.out_ids, self.out_s, self.out_n)
-        return _flatten(self.out_ids, self.out_s, self.out_n, per_action, k)
+    def _make_room(self) -> None:
+        """Grow every array by about a quarter (allocated bytes stay close to the used ones)."""
+        meta = self.meta
+        self.st = _grown(self.st, int(meta[M_STATES]) + 2)
+        self.ed = _grown(self.ed, int(meta[M_EDGES]) + int(meta[M_STATES]) // 8 + 64)
+        self.caches = _grown(self.caches, int(meta[M_CACHES]) + 64 * self.block_size)
+
+    def step(self, symbol: int, previous_pool: int, episode_length: int, levels: np.ndarray, weight: float):
+        """Append ``symbol`` (-1: nothing new), then ``(ids, scores, bounds, levels)`` for the newest position.
+
+        The score of match length ``m`` is ``levels[m]``; ``levels`` is
+        extended (running float sums of ``weight``) when a longer match is
+        held, and the returned one replaces it.  ``ids[bounds[p]:bounds[p +
+        1]]`` are pool ``p``'s neighbours, ascending (score, recency); a
+        global pool's are ``ids[:bounds[1]]`` (see :func:`_order`).
+        ``bounds`` is a list.
+        """
+        if symbol >= 0:
+            self._prepare(symbol)
+        total = self.n_pools * self.cache
+        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
+                  symbol, previous_pool, episode_length)
+        while r == -2:
+            self._make_room()
+            r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
+                      symbol, previous_pool, episode_length)
+        if r >= 0:
+            levels = extend_levels(levels, r, weight)
+            _emit(self.meta, self.sc, levels, ids, vals)
+        return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist(), levels
+
+    def step_local(self, symbol: int, previous_pool: int, episode_length: int, features, local, table):
+        """:meth:`step` with WNNM's varying weights: ``(ids, scores, bounds)`` (``features`` indexed by time id)."""
+        if symbol >= 0:
+            self._prepare(symbol)
+        total = self.n_pools * self.cache
+        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        while _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s, ids,
+                          vals, symbol, previous_pool, episode_length, features, local, table) == -2:
+            self._make_room()
+        return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist()
 
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""
-        return sum(a.nbytes for a in (self.st, self.ed, self.root, self.caches, self.pools, self.meta))
+        return sum(a.nbytes for a in (self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc,
+                                      self.out_s))
+
+
+def _grown(a: np.ndarray, need: int) -> np.ndarray:
+    """A copy of ``a`` with at least ``need`` rows, about a quarter more than it had (zeros after)."""
+    n = a.shape[0]
+    grown = np.zeros((max(need, n + n // 4 + 64),) + a.shape[1:], dtype=a.dtype)
+    grown[:n] = a
+    return grown
+
+
+def extend_levels(levels: np.ndarray, need: int, w: float) -> np.ndarray:
+    """``levels`` (``levels[m]`` = the float sum of ``m`` weights ``w``, added one at a time as the dense path does) up to ``need``."""
+    grown = np.empty(max(need + 1, 2 * levels.shape[0]), dtype=np.float64)
+    grown[: levels.shape[0]] = levels
+    acc = float(levels[-1])
+    for m in range(levels.shape[0], grown.shape[0]):
+        acc = acc + w
+        grown[m] = acc
+    return grown

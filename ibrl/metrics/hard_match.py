@@ -197,7 +197,10 @@ class HardMatchMetric(HistoryMetric):
         w = self.uniform_weight(chain)
         local = None
         if w is None:
-            local = self.local_weights(chain)
+            cached = self.__dict__.get("_top_k_local")
+            if cached is None or cached[0] != chain.uid:
+                cached = self._top_k_local = (chain.uid, self.local_weights(chain))
+            local = cached[1]
             if local is None or not local[1][-1] > 0:
                 return None
         elif not w > 0:
@@ -213,43 +216,54 @@ class HardMatchMetric(HistoryMetric):
                 # the dense path's state, rebuilt (from chain.start) if ever asked for again
                 self.__dict__.pop(name, None)
         index = state["index"]
-        if state["t"] < chain.newest:
-            self._top_k_catch_up(chain, state, per_action)
-        episode_length = chain.newest - state["episode_start"] + 1
         n_actions = chain.n_actions
         if state["compiled"]:
+            # the usual step: one new instance, added and queried in one kernel call
+            symbol = previous_pool = -1
+            if state["t"] < chain.newest - 1:
+                self._top_k_catch_up(chain, state, per_action, chain.newest - 1)
+            if state["t"] < chain.newest:
+                symbol, previous_pool = self._top_k_symbol(chain, state, chain.newest, per_action)
+            episode_length = chain.newest - state["episode_start"] + 1
             if local is None:
-                ids, lengths, bounds = index.neighbours(episode_length, k, per_action)
-                levels = state["levels"]
-                if lengths.shape[0] and lengths.max() >= levels.shape[0]:
-                    levels = state["levels"] = _extend_levels(levels, int(lengths.max()), w)
-                scores = levels[lengths]
+                ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"], w)
             else:
-                ids, scores, bounds = index.neighbours_local(episode_length, k, per_action, chain.features_buf, *local)
+                ids, scores, cut = index.step_local(symbol, previous_pool, episode_length, chain.features_buf, *local)
             if not per_action:
+                ids, scores = ids[: cut[1]], scores[: cut[1]]
                 return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
-            cut = bounds.tolist()
-            return Neighbourhood(tuple(ids[cut[a] : cut[a + 1]] for a in range(n_actions)),
-                                 tuple(scores[cut[a] : cut[a + 1]] for a in range(n_actions)), False)
+            per_ids, per_scores = [], []
+            for a in range(n_actions):
+                per_ids.append(ids[cut[a] : cut[a + 1]])
+                per_scores.append(scores[cut[a] : cut[a + 1]])
+            return Neighbourhood(tuple(per_ids), tuple(per_scores), False)
+        if state["t"] < chain.newest:
+            self._top_k_catch_up(chain, state, per_action, chain.newest)
+        episode_length = chain.newest - state["episode_start"] + 1
         if local is None:
             held = index.query(episode_length, state["level_scores"], w)
         else:
             held = index.query_local(episode_length, _run_scorer(chain, *local), float(local[1][-1]))
         return _neighbourhood(held, k, per_action, n_actions)
 
-    def _top_k_catch_up(self, chain, state: dict, per_action: bool) -> None:
-        """Add every instance appended since the index last saw the chain."""
-        index, symbols, key = state["index"], state["symbols"], self.key
-        for u in range(state["t"] + 1, chain.end):
-            action = int(chain.actions_buf[u])
-            if action == -1:
-                state["episode_start"] = u
-            k_u = key(chain, u)
-            symbol = symbols.get(k_u)
-            if symbol is None:
-                symbol = symbols[k_u] = len(symbols)
-            index.add(symbol, action if per_action else 0)
-            state["t"] = u
+    def _top_k_symbol(self, chain, state: dict, u: int, per_action: bool) -> tuple[int, int]:
+        """``(symbol of instance u, pool of instance u - 1)``; notes an episode start and that ``u`` is seen."""
+        action = int(chain.actions_buf[u])
+        if action == -1:
+            state["episode_start"] = u
+        k_u = self.key(chain, u)
+        symbols = state["symbols"]
+        symbol = symbols.get(k_u)
+        if symbol is None:
+            symbol = symbols[k_u] = len(symbols)
+        state["t"] = u
+        return symbol, (action if per_action else 0)
+
+    def _top_k_catch_up(self, chain, state: dict, per_action: bool, upto: int) -> None:
+        """Add every instance appended since the index last saw the chain, up to time id ``upto``."""
+        index = state["index"]
+        for u in range(state["t"] + 1, upto + 1):
+            index.add(*self._top_k_symbol(chain, state, u, per_action))
 
     def _aliased_enough(self, chain) -> bool:
         """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
@@ -267,7 +281,8 @@ class HardMatchMetric(HistoryMetric):
         per_action = pool == "per_action"
         n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
         compiled = _topk_kernels.AVAILABLE
-        index = _topk_kernels.ArraySuffixIndex(n_pools, cache) if compiled else SuffixIndex(n_pools, cache)
+        index = (_topk_kernels.ArraySuffixIndex(n_pools, cache, k, per_action) if compiled
+                 else SuffixIndex(n_pools, cache))
         return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
                 "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1), "compiled": compiled}
 
@@ -300,17 +315,6 @@ class HardMatchMetric(HistoryMetric):
         state = getattr(self, "_top_k_state", None)
         suffix = 0 if state is None else state["index"].nbytes()
         return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
-
-
-def _extend_levels(levels: np.ndarray, need: int, w: float) -> np.ndarray:
-    """``levels`` (``levels[m]`` = the float sum of ``m`` weights ``w``, added one at a time as the dense path does) up to ``need``."""
-    grown = np.empty(max(need + 1, 2 * levels.shape[0]), dtype=np.float64)
-    grown[: levels.shape[0]] = levels
-    acc = float(levels[-1])
-    for m in range(levels.shape[0], grown.shape[0]):
-        acc = acc + w
-        grown[m] = acc
-    return grown
 
 
 def _run_scorer(chain, local: np.ndarray, table: np.ndarray):
