@@ -4,6 +4,9 @@ The reference is the selector's top K of ``reference_scores`` (the
 recursion walking both histories back), and an independent plain-Python
 statement of the rule (descending score, ties towards the most recent; a
 global pool with at most k candidates keeps them all in time order).
+Every property runs on both suffix indexes: the pure-Python one and the
+compiled (numba) one, when numba is installed (``IBRL_NO_NUMBA=1`` or no
+numba: the compiled cases are skipped, the pure-Python ones still run).
 """
 
 from __future__ import annotations
@@ -16,8 +19,12 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from ibrl.agents import make_agent
 from ibrl.agents.selectors import TopKSelector
 from ibrl.core import InstanceChain, mark_global_features
-from ibrl.metrics import NSMMetric, WNNMMetric
+from ibrl.metrics import NSMMetric, WNNMMetric, _topk_kernels
 from tests.helpers import feed
+
+#: the two suffix indexes (``metric.top_k_compiled``)
+BACKENDS = [pytest.param(False, id="python"),
+            pytest.param(True, id="numba", marks=pytest.mark.skipif(not _topk_kernels.AVAILABLE, reason="numba off"))]
 
 # ----------------------------------------------------------------- streams
 
@@ -78,6 +85,10 @@ METRICS = {
     "wnnm-global-only": lambda: WNNMMetric(global_features=[0, 1, 2], base_weight=0.5),
     "wnnm-local-weight-0": lambda: WNNMMetric(global_features=[0], base_weight=2.0, local_weight=0.0),
     "wnnm-reward": lambda: WNNMMetric(global_features=[0, 1, 2], base_weight=1.0, match_reward=True),
+    # local features that count: weights vary along a run (the bound m * max weight prunes)
+    "wnnm-local": lambda: WNNMMetric(global_features=[0]),
+    "wnnm-local-reward": lambda: WNNMMetric(global_features=[0], base_weight=0.75, local_weight=0.25, match_reward=True),
+    "wnnm-local-base-0": lambda: WNNMMetric(global_features=[0], base_weight=0.0, local_weight=1.0),  # zero scores drop
 }
 
 
@@ -85,10 +96,11 @@ def _chain(n_features, n_actions, capacity=None):
     return InstanceChain(n_features, n_actions, capacity=capacity, feature_dtype=np.int64)
 
 
-def _fit(make, n_features):
+def _fit(make, n_features, compiled=False):
     """The metric, with wnnm's global features cut to the chain's width, its top-K path on from the first step."""
     metric = make()
     metric.top_k_after_candidates = 0
+    metric.top_k_compiled = compiled
     if isinstance(metric, WNNMMetric):
         metric.global_features = [g for g in metric.global_features if g < n_features] or [0]
     return metric
@@ -97,21 +109,21 @@ def _fit(make, n_features):
 # ------------------------------------------------------------- properties
 
 
+@pytest.mark.parametrize("compiled", BACKENDS)
 @pytest.mark.parametrize("name", sorted(METRICS))
 @pytest.mark.parametrize("pool", ["global", "per_action"])
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(stream=streams(), k=st.integers(1, 9))
-def test_top_k_equals_reference_top_k(name, pool, stream, k):
+def test_top_k_equals_reference_top_k(compiled, name, pool, stream, k):
     n_features, n_actions, items = stream
     chain = _chain(n_features, n_actions)
-    fast, dense = _fit(METRICS[name], n_features), _fit(METRICS[name], n_features)
+    fast, dense = _fit(METRICS[name], n_features, compiled), _fit(METRICS[name], n_features)
     selector = TopKSelector(k=k, pool=pool)
     for step, item in enumerate(items):
         feed(chain, item)
         got = fast.top_k(chain, k, pool)
-        uniform = dense.uniform_weight(chain) is not None
-        if not uniform:  # wnnm with local features that count: the shortcut declines, always
-            assert got is None
+        if name == "wnnm-local-base-0" and n_features == 1:  # no local feature: every weight is 0
+            assert got is None and dense.sparse_scores(chain)[0].shape[0] == 0
             continue
         assert got is not None
         want = selector.select(chain, *dense.sparse_scores(chain))
@@ -124,34 +136,42 @@ def test_top_k_equals_reference_top_k(name, pool, stream, k):
             assert _as_lists(got) == _rule_top_k(chain, reference, k, pool), f"step {step}"
 
 
+@pytest.mark.parametrize("compiled", BACKENDS)
 @settings(max_examples=30, deadline=None)
-@given(stream=streams(), k=st.integers(1, 9), base=st.floats(0.01, 3.0), pool=st.sampled_from(["global", "per_action"]))
-def test_top_k_scores_are_the_dense_paths_float_sums(stream, k, base, pool):
-    """With a weight whose sums round, the shortcut still returns the dense path's exact floats."""
+@given(stream=streams(), k=st.integers(1, 9), base=st.floats(0.01, 3.0), local=st.sampled_from([0.0, 0.1, 0.37]),
+       pool=st.sampled_from(["global", "per_action"]))
+def test_top_k_scores_are_the_dense_paths_float_sums(compiled, stream, k, base, local, pool):
+    """With weights whose sums round (and, with local features, vary along a run), the shortcut returns the dense path's exact floats."""
     n_features, n_actions, items = stream
     chain = _chain(n_features, n_actions)
-    glob = list(range(n_features))
-    fast, dense = WNNMMetric(global_features=glob, base_weight=base), WNNMMetric(global_features=glob, base_weight=base)
+    glob = list(range(n_features)) if local == 0.0 else [0]
+    fast = WNNMMetric(global_features=glob, base_weight=base, local_weight=local)
+    dense = WNNMMetric(global_features=glob, base_weight=base, local_weight=local)
     fast.top_k_after_candidates = 0
+    fast.top_k_compiled = compiled
     selector = TopKSelector(k=k, pool=pool)
     for item in items:
         feed(chain, item)
         assert _as_lists(fast.top_k(chain, k, pool)) == _as_lists(selector.select(chain, *dense.sparse_scores(chain)))
 
 
+@pytest.mark.parametrize("compiled", BACKENDS)
 @settings(max_examples=25, deadline=None)
-@given(stream=streams(), k=st.integers(1, 9))
-def test_top_k_called_once_catches_up(stream, k):
+@given(stream=streams(), k=st.integers(1, 9), every_other=st.booleans())
+def test_top_k_called_once_catches_up(compiled, stream, k, every_other):
     """A metric that first meets a long chain catches up lazily and answers as one called after every append."""
     n_features, n_actions, items = stream
     chain = _chain(n_features, n_actions)
     every = NSMMetric()
     every.top_k_after_candidates = 0
-    for item in items:
+    every.top_k_compiled = compiled
+    for step, item in enumerate(items):
         feed(chain, item)
-        every.top_k(chain, k, "per_action")
+        if not every_other or step % 2:  # called after some appends only: catches up two at a time
+            every.top_k(chain, k, "per_action")
     late = NSMMetric()
     late.top_k_after_candidates = 0
+    late.top_k_compiled = compiled
     assert _as_lists(late.top_k(chain, k, "per_action")) == _as_lists(every.top_k(chain, k, "per_action"))
     # another k or pool, or another chain, starts over rather than mixing state
     assert _as_lists(every.top_k(chain, k + 1, "global")) == _as_lists(
@@ -159,7 +179,7 @@ def test_top_k_called_once_catches_up(stream, k):
 
 
 def test_top_k_declines_where_it_cannot_be_exact():
-    """Capacity, the literal reading and local weights that count: None, so agents take the dense path."""
+    """Capacity, the literal reading and all-zero weights: None, so agents take the dense path."""
     items = [(None, np.array([0, 1]), 0.0)] + [(a % 2, np.array([a % 3 % 2, 1]), 0.0) for a in range(30)]
     capped, plain = _chain(2, 2, capacity=8), _chain(2, 2)
     for item in items:
@@ -172,7 +192,8 @@ def test_top_k_declines_where_it_cannot_be_exact():
 
     assert eager(NSMMetric()).top_k(capped, 3, "per_action") is None
     assert eager(NSMMetric(include_current=False)).top_k(plain, 3, "per_action") is None
-    assert eager(WNNMMetric(global_features=[0])).top_k(plain, 3, "global") is None  # local feature 1 counts
+    assert eager(WNNMMetric(global_features=[0])).top_k(plain, 3, "global") is not None  # local feature 1 counts
+    assert eager(WNNMMetric(global_features=[0])).top_k(capped, 3, "global") is None
     assert eager(WNNMMetric(global_features=[0], base_weight=0.0, local_weight=0.0)).top_k(plain, 3, "global") is None
     assert eager(WNNMMetric(global_features=[0], local_weight=0.0)).top_k(plain, 3, "global") is not None
     assert eager(NSMMetric()).top_k(plain, 300, "per_action") is None  # 2 * 301 cache slots per state
@@ -191,26 +212,34 @@ def test_top_k_declines_where_it_cannot_be_exact():
 
 
 class Ring(gym.Env):
-    """The issue's ring: 50 states, actions +1, -1, stay; observation ``state % 7``; reward 1 at state 0."""
+    """The issue's ring: 50 states, actions +1, -1, stay; observation ``state % 7``; reward 1 at state 0.
 
-    def __init__(self, episode_length=700):
-        self.observation_space = mark_global_features(gym.spaces.Discrete(7), (0,))
+    ``local=True`` adds a local feature ``state % 3`` (wnnm's weights then vary along a match).
+    """
+
+    def __init__(self, episode_length=700, local=False):
+        space = gym.spaces.MultiDiscrete([7, 3]) if local else gym.spaces.Discrete(7)
+        self.observation_space = mark_global_features(space, (0,))
         self.action_space = gym.spaces.Discrete(3)
         self.episode_length = episode_length
+        self.local = local
+
+    def _obs(self):
+        return np.array([self.state % 7, self.state % 3]) if self.local else self.state % 7
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.state, self.t = int(self.np_random.integers(50)), 0
-        return self.state % 7, {}
+        return self._obs(), {}
 
     def step(self, action):
         self.state = (self.state + (1, -1, 0)[int(action)]) % 50
         self.t += 1
-        return self.state % 7, float(self.state == 0), False, self.t >= self.episode_length, {}
+        return self._obs(), float(self.state == 0), False, self.t >= self.episode_length, {}
 
 
-def _run(agent, n_steps, seed):
-    env = Ring()
+def _run(agent, n_steps, seed, local=False):
+    env = Ring(local=local)
     obs, _ = env.reset(seed=seed)
     action = agent.begin_episode(obs)
     actions, values = [action], [agent.action_values()]
@@ -227,24 +256,58 @@ def _run(agent, n_steps, seed):
     return actions, np.array(values), agent.chain.q()
 
 
-@pytest.mark.parametrize("name, overrides, after", [
-    ("nsm", {}, 0),
-    ("nsm", {}, 40),  # the dense path first, the top-K path once about 40 candidates a step are met
-    ("nsm", {"metric": {"match_reward": False}, "selector": {"k": 3}}, 0),
-    ("wnnm", {}, 0),
-    ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}, 0),
-    ("nsm", {"capacity": 500}, 0),  # declines: the same dense path on both sides
+@pytest.mark.parametrize("compiled", BACKENDS)
+@pytest.mark.parametrize("name, overrides, after, local", [
+    ("nsm", {}, 0, False),
+    ("nsm", {}, 40, False),  # the dense path first, the top-K path once about 40 candidates a step are met
+    ("nsm", {"metric": {"match_reward": False}, "selector": {"k": 3}}, 0, False),
+    ("wnnm", {}, 0, False),
+    ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}, 0, False),
+    ("wnnm", {}, 0, True),  # the default preset with a local feature that counts
+    ("wnnm", {"metric": {"base_weight": 0.3, "local_weight": 0.7}}, 40, True),
+    ("nsm", {"capacity": 500}, 0, False),  # declines: the same dense path on both sides
 ])
-def test_agent_is_bit_identical_with_and_without_the_shortcut(name, overrides, after):
-    space, actions = Ring().observation_space, gym.spaces.Discrete(3)
+def test_agent_is_bit_identical_with_and_without_the_shortcut(compiled, name, overrides, after, local):
+    space, actions = Ring(local=local).observation_space, gym.spaces.Discrete(3)
     fast = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
     slow = make_agent(name, space, actions, seed=5, **{k: dict(v) if isinstance(v, dict) else v for k, v in overrides.items()})
     fast.metric.top_k_after_candidates = after
+    fast.metric.top_k_compiled = compiled
     slow.use_top_k = False
-    got, want = _run(fast, 3000, seed=11), _run(slow, 3000, seed=11)
+    got, want = _run(fast, 3000, seed=11, local=local), _run(slow, 3000, seed=11, local=local)
     assert got[0] == want[0]
     assert np.array_equal(got[1], want[1])
     assert np.array_equal(got[2], want[2])
     # the shortcut really ran (or, with a capacity, really declined)
-    assert (getattr(fast.metric, "_top_k_state", None) is not None) == (overrides.get("capacity") is None)
+    state = getattr(fast.metric, "_top_k_state", None)
+    assert (state is not None) == (overrides.get("capacity") is None)
+    assert state is None or state["compiled"] == compiled
     assert getattr(slow.metric, "_top_k_state", None) is None
+
+
+@pytest.mark.parametrize("compiled", BACKENDS)
+def test_a_pickled_agent_rebuilds_the_index_and_acts_the_same(compiled):
+    """The index is not saved (``__getstate__`` drops it); the restored agent rebuilds it and stays bit-identical."""
+    import pickle
+
+    space, actions = Ring(local=True).observation_space, gym.spaces.Discrete(3)
+    agent = make_agent("wnnm", space, actions, seed=3)
+    agent.metric.top_k_after_candidates = 0
+    agent.metric.top_k_compiled = compiled
+    env = Ring(local=True)
+    obs, _ = env.reset(seed=2)
+    action = agent.begin_episode(obs)
+    for _ in range(400):
+        obs, reward, terminated, truncated, _ = env.step(action)
+        action = agent.step(obs, reward, terminated, truncated)
+    assert agent.metric._top_k_state is not None
+    blob = pickle.dumps(agent)
+    assert b"ArraySuffixIndex" not in blob and b"SuffixIndex" not in blob
+    restored = pickle.loads(blob)
+    assert "_top_k_state" not in restored.metric.__dict__
+    for _ in range(300):
+        obs, reward, terminated, truncated, _ = env.step(action)
+        action = agent.step(obs, reward, terminated, truncated)
+        assert restored.step(obs, reward, terminated, truncated) == action
+        assert np.array_equal(restored.action_values(), agent.action_values())
+    assert restored.metric._top_k_state is not None  # rebuilt, without waiting for an aliased stream again

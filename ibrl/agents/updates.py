@@ -130,15 +130,16 @@ class NSMUpdate(UpdateRuleBase):
             # A handful of voters: a Python loop costs less than a dozen numpy calls.  Every target
             # is read before any voter moves, as on the numpy path: voters i and i+1 can both vote
             # for one action, and i's target reads Q[i+1] (the update is simultaneous, not ordered).
-            q, rewards, terminal, beta, gamma = chain.q_buf, chain.rewards_buf, chain.terminal_buf, self.beta, self.gamma
-            slot_of = chain.slot_of
-            moves = []
-            for i in ids.tolist():
-                succ = slot_of(i + 1)
-                bootstrap = 0.0 if terminal[succ] else max(q[succ].tolist())
-                moves.append((slot_of(i), rewards[succ] + gamma * bootstrap))
-            for s, target in moves:
-                q[s, action] = (1.0 - beta) * q[s, action] + beta * target
+            # A handful of voters: one gather per column, then plain floats (fewer numpy calls than a
+            # loop over voters).  Every target is read before any voter moves, as on the numpy path:
+            # voters i and i+1 can both vote for one action, and i's target reads Q[i+1].
+            beta, gamma = self.beta, self.gamma
+            slots, succ = chain.slot_of(ids), chain.slot_of(ids + 1)
+            column = chain.q_buf[:, action]
+            moved = [(1.0 - beta) * q + beta * (r + gamma * (0.0 if end else max(row)))
+                     for q, r, end, row in zip(column[slots].tolist(), chain.rewards_buf[succ].tolist(),
+                                               chain.terminal_buf[succ].tolist(), chain.q_buf[succ].tolist())]
+            column[slots] = moved
             return
         slots = chain.slot_of(ids)
         succ = chain.slot_of(ids + 1)

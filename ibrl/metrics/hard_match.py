@@ -154,6 +154,11 @@ class HardMatchMetric(HistoryMetric):
     def _start_keys(self, chain) -> None:
         """Prepare :meth:`key` for ``chain`` without touching the dense path's state (default: nothing)."""
 
+    #: Which suffix index the top-K path builds: None (default) the compiled one when numba is
+    #: installed (and ``IBRL_NO_NUMBA`` unset), False the pure-Python one, True the compiled one
+    #: (ImportError without numba).  Both give the same answers.
+    top_k_compiled: bool | None = None
+
     #: The top-K path takes over once the dense path's mean number of candidates per step (a
     #: running mean over about 256 steps) exceeds this; 0: from the first call.  Below it the
     #: dense path is the faster one (a few numpy gathers against the index's fixed cost).
@@ -280,7 +285,9 @@ class HardMatchMetric(HistoryMetric):
         self._start_keys(chain)
         per_action = pool == "per_action"
         n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
-        compiled = _topk_kernels.AVAILABLE
+        compiled = _topk_kernels.AVAILABLE if self.top_k_compiled is None else bool(self.top_k_compiled)
+        if compiled and not _topk_kernels.AVAILABLE:
+            raise ImportError("top_k_compiled=True needs numba (pip install 'ibrl[fast]') and IBRL_NO_NUMBA unset")
         index = (_topk_kernels.ArraySuffixIndex(n_pools, cache, k, per_action) if compiled
                  else SuffixIndex(n_pools, cache))
         return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
