@@ -280,8 +280,8 @@ def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_
 
 # ------------------------------------------------------------------- query
 @_jit
-def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, out_n):
-    """Per pool the ``cache`` best positions and their match lengths, best first (see SuffixIndex.query)."""
+def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, out_n, floor):
+    """Per pool the ``cache`` best positions >= ``floor`` and their match lengths, best first (see SuffixIndex.query)."""
     width = cache + 1
     last = meta[M_LAST]
     newest = meta[M_SIZE] - 1
@@ -314,6 +314,8 @@ def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out
                     if n < cache:
                         slot = n - 1 - r
                     i = caches[base + 1 + slot]
+                    if i < floor:
+                        break  # the ring is newest first: the rest are evicted too
                     if have:
                         dup = False
                         for j in range(have):
@@ -337,7 +339,7 @@ def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out
             for r in range(len(found) - 1, -1, -1):
                 i = found[r]
                 p = np.int64(pools[i]) - 1
-                if p >= 0 and out_n[p] < cache:
+                if p >= 0 and out_n[p] < cache and i >= floor:
                     out_ids[p, out_n[p]] = i
                     out_m[p, out_n[p]] = m
                     out_n[p] += 1
@@ -348,6 +350,36 @@ def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out
         v = st[v, LINK]
         m = st[v, LEN]
     meta[M_TOUCHED] = touched
+
+
+@_jit
+def _lca_length(st, x, y):
+    """Length of the lowest common ancestor of states ``x`` and ``y`` (see SuffixIndex.lca_length)."""
+    while x != y:
+        if st[x, LEN] > st[y, LEN]:
+            x = st[x, LINK]
+        else:
+            y = st[y, LINK]
+    return st[x, LEN]
+
+
+@_jit
+def _path_positions(st, meta):
+    """Positions of the owned states above the newest's, longest first (see SuffixIndex.path_positions)."""
+    n = 0
+    v = st[meta[M_LAST], LINK]
+    while v > 0:
+        n += st[v, CLONE] == 0
+        v = st[v, LINK]
+    out = np.empty(n, dtype=np.int64)
+    n = 0
+    v = st[meta[M_LAST], LINK]
+    while v > 0:
+        if st[v, CLONE] == 0:
+            out[n] = st[v, LEN] - 1
+            n += 1
+        v = st[v, LINK]
+    return out
 
 
 @_jit
@@ -510,7 +542,7 @@ def _step(st, ed, root, caches, pools, meta, sc, levels, ids, vals, symbol, prev
     w = n_pools * cache
     out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
     out_m = sc[R_LEN, :w].reshape((n_pools, cache))
-    _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, sc[R_COUNT, :n_pools])
+    _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, sc[R_COUNT, :n_pools], 0)
     return _emit(meta, sc, levels, ids, vals)
 
 
@@ -634,6 +666,34 @@ class ArraySuffixIndex:
                           vals, symbol, previous_pool, episode_length, features, local, table) == -2:
             self._make_room()
         return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist()
+
+    # the primitives the evicting path (HardMatchMetric with a capacity) builds on, as SuffixIndex's
+    @property
+    def last(self) -> int:
+        """The state of the newest position."""
+        return int(self.meta[M_LAST])
+
+    def lca_length(self, x: int, y: int) -> int:
+        return int(_lca_length(self.st, x, y))
+
+    def path_positions(self) -> list:
+        return _path_positions(self.st, self.meta).tolist()
+
+    def query(self, episode_length: int, level_scores: list, weight: float, floor: int = 0) -> tuple[list, list]:
+        """:meth:`SuffixIndex.query`'s answer (lists, best first), from the compiled query."""
+        out_ids = self.sc[R_IDS, : self.n_pools * self.cache].reshape((self.n_pools, self.cache))
+        out_m = self.sc[R_LEN, : self.n_pools * self.cache].reshape((self.n_pools, self.cache))
+        count = self.sc[R_COUNT, : self.n_pools]
+        _query(self.st, self.caches, self.pools, self.meta, episode_length, self.n_pools, self.cache, out_ids, out_m,
+               count, floor)
+        held_ids, held_scores = [], []
+        for p, n in enumerate(count.tolist()):
+            lengths = out_m[p, :n].tolist()
+            while lengths and len(level_scores) <= max(lengths):
+                level_scores.append(level_scores[-1] + weight)
+            held_ids.append(out_ids[p, :n].tolist())
+            held_scores.append([level_scores[m] for m in lengths])
+        return held_ids, held_scores
 
     def nbytes(self) -> int:
         """Bytes of the index's arrays (allocated)."""

@@ -17,13 +17,12 @@ the newest instance opens one".
 from __future__ import annotations
 
 import abc
-import copy
 import math
 from typing import Sequence
 
 import numpy as np
 
-from ibrl.core.errors import ConfigError
+from ibrl.core.errors import ConfigError, MetricStateError
 from ibrl.core.protocols import Neighbourhood
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.float_features import warn_if_float_features
@@ -178,26 +177,29 @@ class HardMatchMetric(HistoryMetric):
         scored exactly until the bound ``m * max weight`` of the next
         level falls below the K-th held score.
 
+        On a chain with a ``capacity`` a held instance's score may depend
+        on evicted instances (see :mod:`ibrl.metrics.base`); with a uniform
+        weight the path stays exact by rebuilding the index every
+        ``capacity`` steps from the held window and carrying the match
+        lengths that reach back past the window's start (see
+        :meth:`_top_k_evicting`).
+
         Declines (returns None, the caller then takes the dense path) with
         ``include_current=False``, with weights that are neither (or all
         zero), with more than 512 cache slots per index state
-        (``n_pools * (k + 1)``), and on a chain with a ``capacity``: a held
-        instance's score may depend on evicted instances (see
-        :mod:`ibrl.metrics.base`), so an index over the held window alone
-        could not be exact; the dense path is, and is what runs there.  It
-        also declines while the stream is not aliased enough to pay for the
+        (``n_pools * (k + 1)``), and for varying weights (wnnm with local
+        features) on a chain with a capacity: their run scores read the
+        features of evicted instances.  It also declines while the stream is not aliased enough to pay for the
         index: until the dense path's mean candidate count exceeds
         :attr:`top_k_after_candidates` (it runs the dense path itself to
         count them).  Then it builds the index from the whole chain, drops
         the dense path's state (a later ``scores()`` rebuilds it) and
         answers from then on.  Both paths are exact, so the switch changes
         no result.  Incremental when called after every append (the index
-        catches up lazily).  The index is not saved with the metric
-        (``__getstate__``): it is rebuilt from the chain at the next call.
+        catches up lazily).
         """
         per_action = pool == "per_action"
-        if not self.include_current or chain.capacity is not None or len(chain) == 0 \
-                or (chain.n_actions if per_action else 1) * (k + 1) > 512:
+        if not self.include_current or len(chain) == 0 or (chain.n_actions if per_action else 1) * (k + 1) > 512:
             return None
         w = self.uniform_weight(chain)
         local = None
@@ -206,7 +208,7 @@ class HardMatchMetric(HistoryMetric):
             if cached is None or cached[0] != chain.uid:
                 cached = self._top_k_local = (chain.uid, self.local_weights(chain))
             local = cached[1]
-            if local is None or not local[1][-1] > 0:
+            if local is None or not local[1][-1] > 0 or chain.capacity is not None:
                 return None
         elif not w > 0:
             return None
@@ -220,6 +222,8 @@ class HardMatchMetric(HistoryMetric):
             for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
                 # the dense path's state, rebuilt (from chain.start) if ever asked for again
                 self.__dict__.pop(name, None)
+        if chain.capacity is not None:
+            return self._top_k_evicting(chain, state, k, per_action, w)
         index = state["index"]
         n_actions = chain.n_actions
         if state["compiled"]:
@@ -253,10 +257,11 @@ class HardMatchMetric(HistoryMetric):
 
     def _top_k_symbol(self, chain, state: dict, u: int, per_action: bool) -> tuple[int, int]:
         """``(symbol of instance u, pool of instance u - 1)``; notes an episode start and that ``u`` is seen."""
-        action = int(chain.actions_buf[u])
+        slot = chain.slot_of(u)
+        action = int(chain.actions_buf[slot])
         if action == -1:
             state["episode_start"] = u
-        k_u = self.key(chain, u)
+        k_u = self.key(chain, slot)
         symbols = state["symbols"]
         symbol = symbols.get(k_u)
         if symbol is None:
@@ -269,6 +274,84 @@ class HardMatchMetric(HistoryMetric):
         index = state["index"]
         for u in range(state["t"] + 1, upto + 1):
             index.add(*self._top_k_symbol(chain, state, u, per_action))
+
+    # ------------------------------------------------------- with eviction
+    # The index covers the time ids base .. newest (its position q is time id base + q).  Every
+    # ``capacity`` steps it is rebuilt from the held window.  A held candidate i whose match with t
+    # reaches back to ``base`` has its true length (the unbounded twin's, as the dense path keeps
+    # it) cut there; the rest is carry[t - i - 1] = the match of base - 1 with t - (i - base + 1),
+    # a pair from before the window, measured while base - 1 was still indexed (see below).  Those
+    # candidates are the owned states on the newest's suffix-link path, so a query walks it once.
+    def _top_k_evicting(self, chain, state: dict, k: int, per_action: bool, w: float) -> Neighbourhood:
+        """The top-K neighbourhood on an evicting chain (uniform weight ``w``); see the comment above."""
+        if "carry" not in state:  # the window first seen is the whole history (as for a fresh dense path)
+            cap = chain.capacity
+            state.update(base=chain.start, carry=np.zeros(cap, dtype=np.int64), next_carry=np.zeros(cap, dtype=np.int64),
+                         next_base=chain.newest + 1, rebuild_at=chain.newest + cap, boundary_state=-1)
+        if state["t"] + 1 < chain.start:
+            raise MetricStateError(f"{type(self).__name__}.top_k: fell behind an evicting chain (last saw time id "
+                                   f"{state['t']}, chain now holds {chain.start}..{chain.newest}); call it after every append")
+        for u in range(state["t"] + 1, chain.end):
+            self._evicting_add(chain, state, u, per_action)
+        index, base, carry, t = state["index"], state["base"], state["carry"], chain.newest
+        episode_length = t - state["episode_start"] + 1
+        level_scores = state["level_scores"]
+        held_ids, held_scores = index.query(episode_length, level_scores, w, chain.start - base)
+        held = [sorted(zip(scores, (base + i for i in ids)), reverse=True) for ids, scores in zip(held_ids, held_scores)]
+        for q in index.path_positions():  # longest first
+            i, reach = base + q, q + 1
+            if i < chain.start:
+                break
+            extra = int(carry[t - i - 1]) if reach < episode_length else 0
+            if not extra:
+                continue
+            pool = int(chain.actions_buf[chain.slot_of(i + 1)]) if per_action else 0
+            if pool < 0:
+                continue
+            m = reach + extra
+            while len(level_scores) <= m:
+                level_scores.append(level_scores[-1] + w)
+            mine = [entry for entry in held[pool] if entry[1] != i]
+            mine.append((level_scores[m], i))
+            mine.sort(reverse=True)
+            held[pool] = mine[: index.cache]
+        return _neighbourhood(([[i for _, i in h] for h in held], [[s for s, _ in h] for h in held]), k, per_action,
+                              chain.n_actions)
+
+    def _evicting_add(self, chain, state: dict, u: int, per_action: bool) -> None:
+        """Add instance ``u``: rebuild when due, else extend and measure the carry of the next window."""
+        symbol, pool = self._top_k_symbol(chain, state, u, per_action)
+        if u == state["rebuild_at"]:
+            # the new window: next_base .. u, all held (start == next_base now)
+            index = state["index"] = self._new_top_k_index(chain, per_action, state["request"][0])
+            for v in range(state["next_base"], u + 1):
+                slot = chain.slot_of(v)
+                k_v = self.key(chain, slot)
+                sym = state["symbols"].get(k_v)
+                if sym is None:
+                    sym = state["symbols"][k_v] = len(state["symbols"])
+                action = int(chain.actions_buf[slot])
+                index.add(sym, -1 if v == state["next_base"] else (action if per_action else 0))
+            state.update(base=state["next_base"], carry=state["next_carry"], next_carry=np.zeros(chain.capacity, dtype=np.int64),
+                         next_base=u + 1, rebuild_at=u + chain.capacity, boundary_state=index.last)
+            return
+        index = state["index"]
+        index.add(symbol, pool)
+        if u == state["next_base"] - 1:
+            state["boundary_state"] = index.last
+        elif u >= state["next_base"]:
+            # the match of p = next_base - 1 with u: in the index up to base, then carry from before it
+            p = state["next_base"] - 1
+            reach = p - state["base"] + 1
+            common = index.lca_length(state["boundary_state"], index.last)
+            length_u = u - state["episode_start"] + 1
+            if common < reach:
+                m = min(common, length_u)
+            elif length_u <= reach:
+                m = length_u
+            else:
+                m = reach + int(state["carry"][u - state["next_base"]])
+            state["next_carry"][u - state["next_base"]] = m
 
     def _aliased_enough(self, chain) -> bool:
         """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
@@ -285,32 +368,27 @@ class HardMatchMetric(HistoryMetric):
         self._start_keys(chain)
         per_action = pool == "per_action"
         n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
+        compiled = self._top_k_compiled()
+        index = self._new_top_k_index(chain, per_action, k)
+        return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
+                "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1), "compiled": compiled}
+
+    def _top_k_compiled(self) -> bool:
         compiled = _topk_kernels.AVAILABLE if self.top_k_compiled is None else bool(self.top_k_compiled)
         if compiled and not _topk_kernels.AVAILABLE:
             raise ImportError("top_k_compiled=True needs numba (pip install 'ibrl[fast]') and IBRL_NO_NUMBA unset")
-        index = (_topk_kernels.ArraySuffixIndex(n_pools, cache, k, per_action) if compiled
-                 else SuffixIndex(n_pools, cache))
-        return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
-                "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1), "compiled": compiled}
+        return compiled
+
+    def _new_top_k_index(self, chain, per_action: bool, k: int):
+        n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
+        if self._top_k_compiled():
+            return _topk_kernels.ArraySuffixIndex(n_pools, cache, k, per_action)
+        return SuffixIndex(n_pools, cache)
 
     def top_k_touched(self) -> int:
         """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
         state = getattr(self, "_top_k_state", None)
         return 0 if state is None else state["index"].touched
-
-    def __getstate__(self) -> dict:
-        """The metric's state for pickling and saving, without the top-K index (not plain data; rebuilt from the chain)."""
-        state = dict(self.__dict__)
-        state.pop("_top_k_state", None)
-        return state
-
-    def __deepcopy__(self, memo):
-        """An in-memory copy keeps the top-K index (``__getstate__`` drops it for files and pickles)."""
-        clone = object.__new__(type(self))
-        memo[id(self)] = clone
-        for name, value in self.__dict__.items():
-            clone.__dict__[name] = copy.deepcopy(value, memo)
-        return clone
 
     def index_size(self) -> int:
         """Number of time ids held by the hash index (for memory accounting)."""

@@ -302,7 +302,7 @@ class SuffixIndex:
             x = link[x]
 
     # ---------------------------------------------------------------- query
-    def query(self, episode_length: int, level_scores: list, weight: float) -> tuple[list, list]:
+    def query(self, episode_length: int, level_scores: list, weight: float, floor: int = 0) -> tuple[list, list]:
         """Per pool, the ``cache`` best positions for the newest one and their scores, best first.
 
         Returns ``(ids, scores)``: one list per pool each, ordered by
@@ -311,7 +311,9 @@ class SuffixIndex:
         episode start).  ``level_scores[m]`` is the score of match length
         ``m``: the running float sum of ``weight`` (> 0), as the dense path
         adds it; the list is extended in place as longer matches appear.
-        A pool holds fewer when fewer candidates exist.
+        A pool holds fewer when fewer candidates exist.  Positions below
+        ``floor`` are no candidates (evicted): a ring's positions are newest
+        first, so the ones it keeps at or above ``floor`` are all there are.
         """
         length, link, block, caches, pools = self.length, self.link, self.block, self.caches, self.pools
         cache, width, last = self.cache, self.cache + 1, self.last
@@ -349,8 +351,8 @@ class SuffixIndex:
                     else:
                         recent = caches[base + n : base : -1]
                         touched += n
-                    if have:
-                        new = [i for i in recent if i not in taken]
+                    if have or floor:
+                        new = [i for i in recent if i not in taken and i >= floor]
                         del new[cache - have :]
                     else:
                         new = recent.tolist()  # at most cache of them
@@ -365,7 +367,7 @@ class SuffixIndex:
                 found.sort(reverse=True)
                 for i in found:
                     p = pools[i] - 1
-                    if p >= 0:
+                    if p >= 0 and i >= floor:
                         ids = held_ids[p]
                         if len(ids) < cache:
                             ids.append(i)
@@ -378,6 +380,26 @@ class SuffixIndex:
             m = length[v]
         self.touched = touched
         return held_ids, held_scores
+
+    def lca_length(self, x: int, y: int) -> int:
+        """Length of the lowest common ancestor of states ``x`` and ``y``: the longest common suffix of their prefixes."""
+        length, link = self.length, self.link
+        while x != y:
+            if length[x] > length[y]:
+                x = link[x]
+            else:
+                y = link[y]
+        return length[x]
+
+    def path_positions(self) -> list:
+        """Positions whose whole prefix is a suffix of the string (the owned states above the newest's), longest first."""
+        length, link, is_clone = self.length, self.link, self.is_clone
+        out, v = [], link[self.last]
+        while v > 0:
+            if not is_clone[v]:
+                out.append(length[v] - 1)
+            v = link[v]
+        return out
 
     def query_local(self, episode_length: int, run_score, wmax: float) -> tuple[list, list]:
         """As :meth:`query`, for scores that vary within a level (WNNM with local features).
