@@ -11,6 +11,8 @@ numba: the compiled cases are skipped, the pure-Python ones still run).
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -137,6 +139,33 @@ def test_top_k_equals_reference_top_k(compiled, name, pool, stream, k):
 
 
 @pytest.mark.parametrize("compiled", BACKENDS)
+@pytest.mark.parametrize("name", ["nsm", "nsm-no-reward", "wnnm-global-only", "wnnm-local-weight-0"])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=streams(), k=st.integers(1, 9), capacity=st.integers(2, 40), pool=st.sampled_from(["global", "per_action"]))
+def test_top_k_with_eviction_equals_the_dense_path_and_the_unbounded_reference(compiled, name, stream, k, capacity, pool):
+    """With a capacity: the held instances' top K by their unbounded-twin scores, across rebuilds and long repeats."""
+    n_features, n_actions, items = stream
+    capped, twin = _chain(n_features, n_actions, capacity=capacity), _chain(n_features, n_actions)
+    fast, dense = _fit(METRICS[name], n_features, compiled), _fit(METRICS[name], n_features)
+    selector = TopKSelector(k=k, pool=pool)
+    for step, item in enumerate(items):
+        feed(capped, item)
+        feed(twin, item)
+        got = fast.top_k(capped, k, pool)
+        assert got is not None
+        want = selector.select(capped, *dense.sparse_scores(capped))
+        assert got.pooled == want.pooled
+        assert _as_lists(got) == _as_lists(want), f"step {step}"
+        if step % 5 == 0 or step == len(items) - 1:
+            # the twin's reference, restricted to the held candidates
+            reference = _fit(METRICS[name], n_features).reference_scores(twin)[capped.start :]
+            # the held window of the twin (the rule reads start, n_actions, slot_of and actions only)
+            window = SimpleNamespace(start=capped.start, n_actions=n_actions, slot_of=lambda i: i,
+                                     actions_buf=twin.actions_buf)
+            assert _as_lists(got) == _rule_top_k(window, reference, k, pool), f"step {step}"
+
+
+@pytest.mark.parametrize("compiled", BACKENDS)
 @settings(max_examples=30, deadline=None)
 @given(stream=streams(), k=st.integers(1, 9), base=st.floats(0.01, 3.0), local=st.sampled_from([0.0, 0.1, 0.37]),
        pool=st.sampled_from(["global", "per_action"]))
@@ -190,7 +219,7 @@ def test_top_k_declines_where_it_cannot_be_exact():
         metric.top_k_after_candidates = 0
         return metric
 
-    assert eager(NSMMetric()).top_k(capped, 3, "per_action") is None
+    assert eager(NSMMetric()).top_k(capped, 3, "per_action") is not None  # exact with eviction too
     assert eager(NSMMetric(include_current=False)).top_k(plain, 3, "per_action") is None
     assert eager(WNNMMetric(global_features=[0])).top_k(plain, 3, "global") is not None  # local feature 1 counts
     assert eager(WNNMMetric(global_features=[0])).top_k(capped, 3, "global") is None
@@ -265,7 +294,9 @@ def _run(agent, n_steps, seed, local=False):
     ("wnnm", {"metric": {"base_weight": 0.3}, "selector": {"pool": "per_action"}}, 0, False),
     ("wnnm", {}, 0, True),  # the default preset with a local feature that counts
     ("wnnm", {"metric": {"base_weight": 0.3, "local_weight": 0.7}}, 40, True),
-    ("nsm", {"capacity": 500}, 0, False),  # declines: the same dense path on both sides
+    ("nsm", {"capacity": 500}, 0, False),  # rebuilt every 500 steps, carries across the window's start
+    ("wnnm", {"capacity": 300, "metric": {"local_weight": 0.0}}, 0, True),
+    ("wnnm", {"capacity": 500}, 0, True),  # declines (local weights read evicted features): dense on both sides
 ])
 def test_agent_is_bit_identical_with_and_without_the_shortcut(compiled, name, overrides, after, local):
     space, actions = Ring(local=local).observation_space, gym.spaces.Discrete(3)
@@ -278,17 +309,19 @@ def test_agent_is_bit_identical_with_and_without_the_shortcut(compiled, name, ov
     assert got[0] == want[0]
     assert np.array_equal(got[1], want[1])
     assert np.array_equal(got[2], want[2])
-    # the shortcut really ran (or, with a capacity, really declined)
+    # the shortcut really ran (or, with a capacity and local weights, really declined)
     state = getattr(fast.metric, "_top_k_state", None)
-    assert (state is not None) == (overrides.get("capacity") is None)
+    declines = overrides.get("capacity") is not None and local and overrides.get("metric", {}).get("local_weight") != 0.0
+    assert (state is not None) == (not declines)
     assert state is None or state["compiled"] == compiled
     assert getattr(slow.metric, "_top_k_state", None) is None
 
 
 @pytest.mark.parametrize("compiled", BACKENDS)
-def test_a_pickled_agent_rebuilds_the_index_and_acts_the_same(compiled):
-    """The index is not saved (``__getstate__`` drops it); the restored agent rebuilds it and stays bit-identical."""
+def test_a_pickled_agent_keeps_its_index_and_acts_the_same(compiled):
+    """The index is plain data (numpy arrays and ints, or array.array for the pure-Python one): a pickled agent goes on bit for bit."""
     import pickle
+    from array import array
 
     space, actions = Ring(local=True).observation_space, gym.spaces.Discrete(3)
     agent = make_agent("wnnm", space, actions, seed=3)
@@ -300,14 +333,12 @@ def test_a_pickled_agent_rebuilds_the_index_and_acts_the_same(compiled):
     for _ in range(400):
         obs, reward, terminated, truncated, _ = env.step(action)
         action = agent.step(obs, reward, terminated, truncated)
-    assert agent.metric._top_k_state is not None
-    blob = pickle.dumps(agent)
-    assert b"ArraySuffixIndex" not in blob and b"SuffixIndex" not in blob
-    restored = pickle.loads(blob)
-    assert "_top_k_state" not in restored.metric.__dict__
+    index = agent.metric._top_k_state["index"]
+    plain = (int, float, bool, dict, np.ndarray, array, bytearray)
+    assert all(isinstance(v, plain) for v in vars(index).values()), vars(index)
+    restored = pickle.loads(pickle.dumps(agent))
     for _ in range(300):
         obs, reward, terminated, truncated, _ = env.step(action)
         action = agent.step(obs, reward, terminated, truncated)
         assert restored.step(obs, reward, terminated, truncated) == action
         assert np.array_equal(restored.action_values(), agent.action_values())
-    assert restored.metric._top_k_state is not None  # rebuilt, without waiting for an aliased stream again
