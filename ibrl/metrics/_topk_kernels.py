@@ -56,9 +56,10 @@ def _jit(fn):
 # work of a step): :func:`_room` checks, read-only, that one add fits, and the caller grows first.
 @_jit
 def _room(st, ed, root, caches, meta, symbol, cache, block_size):
-    """Whether :func:`_add` with ``symbol`` fits in the arrays as they are (an upper bound of what it writes)."""
+    """0 if :func:`_add` with ``symbol`` fits in the arrays as they are (an upper bound of what it
+    writes), else the array to grow first: 1 ``st``, 2 ``ed``, 3 ``caches``."""
     if meta[M_STATES] + 2 > st.shape[0]:
-        return False
+        return 1
     edges = 0
     p = meta[M_LAST]
     while p != -1:
@@ -74,14 +75,14 @@ def _room(st, ed, root, caches, meta, symbol, cache, block_size):
         edges += 1
         p = st[p, LINK]
     if meta[M_EDGES] + edges > ed.shape[0]:
-        return False
+        return 2
     blocks = 1  # a clone's copy
     x = meta[M_LAST]
     while x > 0:
         if st[x, BLOCK] <= -cache:
             blocks += 1
         x = st[x, LINK]
-    return meta[M_CACHES] + blocks * block_size <= caches.shape[0]
+    return 0 if meta[M_CACHES] + blocks * block_size <= caches.shape[0] else 3
 
 
 # --------------------------------------------------------------- automaton
@@ -250,10 +251,11 @@ def _make_big(st, caches, pools, meta, state, cache, block_size):
 def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_size):
     """Register the previous position in ``previous_pool`` (-1: none), then extend by ``symbol``.
 
-    Returns False, having changed nothing, when the arrays lack room (see :func:`_room`).
+    Returns 0, or (having changed nothing) the array that lacks room (see :func:`_room`).
     """
-    if not _room(st, ed, root, caches, meta, symbol, cache, block_size):
-        return False
+    short = _room(st, ed, root, caches, meta, symbol, cache, block_size)
+    if short:
+        return short
     size = meta[M_SIZE]
     if size:
         i = size - 1
@@ -275,7 +277,7 @@ def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_
             x = st[x, LINK]
     _extend(st, ed, root, caches, meta, symbol, block_size)
     meta[M_SIZE] = size + 1
-    return True
+    return 0
 
 
 # ------------------------------------------------------------------- query
@@ -531,14 +533,16 @@ R_IDS, R_LEN, R_PICK_POOL, R_PICK_RANK, R_COUNT, R_BOUNDS = range(6)
 def _step(st, ed, root, caches, pools, meta, sc, levels, ids, vals, symbol, previous_pool, episode_length):
     """Add ``symbol`` (none if < 0), query the newest position and write the output: one call per agent step.
 
-    Returns -2 when the arrays lack room (nothing changed: grow, call again),
+    Returns -1 - (the array to grow) when the arrays lack room (nothing changed: grow, call again),
     -1 when ``ids``/``vals``/``sc[R_BOUNDS]`` hold the answer, or the longest
     held match when ``levels`` is too short for it (the query is in ``sc``:
     extend ``levels`` and call :func:`_emit`).
     """
     n_pools, cache = meta[M_POOLS], meta[M_CACHE]
-    if symbol >= 0 and not _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK]):
-        return -2
+    if symbol >= 0:
+        short = _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK])
+        if short:
+            return -1 - short
     w = n_pools * cache
     out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
     out_m = sc[R_LEN, :w].reshape((n_pools, cache))
@@ -558,10 +562,12 @@ def _emit(meta, sc, levels, ids, vals):
 @_jit
 def _step_local(st, ed, root, caches, pools, meta, sc, out_s, ids, vals, symbol, previous_pool, episode_length,
                 features, local, table):
-    """:func:`_step` for WNNM's varying weights (scores in ``out_s``, see :func:`_query_local`); returns -2 or -1."""
+    """:func:`_step` for WNNM's varying weights (scores in ``out_s``, see :func:`_query_local`); returns < -1 or -1."""
     n_pools, cache = meta[M_POOLS], meta[M_CACHE]
-    if symbol >= 0 and not _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK]):
-        return -2
+    if symbol >= 0:
+        short = _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK])
+        if short:
+            return -1 - short
     w = n_pools * cache
     out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
     out_n = sc[R_COUNT, :n_pools]
@@ -620,16 +626,19 @@ class ArraySuffixIndex:
     def add(self, symbol: int, previous_pool: int) -> None:
         """Append the next position with ``symbol`` (int >= 0); the previous one votes in ``previous_pool`` (-1: none)."""
         self._prepare(symbol)
-        while not _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta, symbol, previous_pool,
-                       self.cache, self.block_size):
-            self._make_room()
+        while short := _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta, symbol, previous_pool,
+                            self.cache, self.block_size):
+            self._make_room(short)
 
-    def _make_room(self) -> None:
-        """Grow every array by about a quarter (allocated bytes stay close to the used ones)."""
+    def _make_room(self, short: int) -> None:
+        """Grow the array :func:`_room` named (1 ``st``, 2 ``ed``, 3 ``caches``) by an eighth."""
         meta = self.meta
-        self.st = _grown(self.st, int(meta[M_STATES]) + 2)
-        self.ed = _grown(self.ed, int(meta[M_EDGES]) + int(meta[M_STATES]) // 8 + 64)
-        self.caches = _grown(self.caches, int(meta[M_CACHES]) + 64 * self.block_size)
+        if short == 1:
+            self.st = _grown(self.st, int(meta[M_STATES]) + 2)
+        elif short == 2:
+            self.ed = _grown(self.ed, int(meta[M_EDGES]) + 64)  # again if one add needs more
+        else:
+            self.caches = _grown(self.caches, int(meta[M_CACHES]) + 64 * self.block_size)
 
     def step(self, symbol: int, previous_pool: int, episode_length: int, levels: np.ndarray, weight: float):
         """Append ``symbol`` (-1: nothing new), then ``(ids, scores, bounds, levels)`` for the newest position.
@@ -647,8 +656,8 @@ class ArraySuffixIndex:
         ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
         r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
                   symbol, previous_pool, episode_length)
-        while r == -2:
-            self._make_room()
+        while r < -1:
+            self._make_room(-1 - r)
             r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
                       symbol, previous_pool, episode_length)
         if r >= 0:
@@ -662,9 +671,9 @@ class ArraySuffixIndex:
             self._prepare(symbol)
         total = self.n_pools * self.cache
         ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
-        while _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s, ids,
-                          vals, symbol, previous_pool, episode_length, features, local, table) == -2:
-            self._make_room()
+        while (r := _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s,
+                                ids, vals, symbol, previous_pool, episode_length, features, local, table)) < -1:
+            self._make_room(-1 - r)
         return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist()
 
     # the primitives the evicting path (HardMatchMetric with a capacity) builds on, as SuffixIndex's
@@ -702,9 +711,9 @@ class ArraySuffixIndex:
 
 
 def _grown(a: np.ndarray, need: int) -> np.ndarray:
-    """A copy of ``a`` with at least ``need`` rows, about a quarter more than it had (zeros after)."""
+    """A copy of ``a`` with at least ``need`` rows, about an eighth more than it had (zeros after)."""
     n = a.shape[0]
-    grown = np.zeros((max(need, n + n // 4 + 64),) + a.shape[1:], dtype=a.dtype)
+    grown = np.zeros((max(need, n + n // 8 + 64),) + a.shape[1:], dtype=a.dtype)
     grown[:n] = a
     return grown
 
