@@ -228,6 +228,9 @@ def test_top_k_declines_where_it_cannot_be_exact():
     assert eager(NSMMetric()).top_k(plain, 300, "per_action") is None  # 2 * 301 cache slots per state
     # by default it waits for an aliased stream: here 30 instances, a few candidates a step
     assert NSMMetric().top_k(plain, 3, "per_action") is None
+    local = WNNMMetric(global_features=[0])
+    local.top_k_compiled = False
+    assert local.top_k(plain, 3, "global") is None  # pure Python with varying weights: never by default
 
     class Reversed(TopKSelector):
         def select(self, chain, positions, scores):
@@ -342,3 +345,42 @@ def test_a_pickled_agent_keeps_its_index_and_acts_the_same(compiled):
         action = agent.step(obs, reward, terminated, truncated)
         assert restored.step(obs, reward, terminated, truncated) == action
         assert np.array_equal(restored.action_values(), agent.action_values())
+
+
+def test_ibrl_no_numba_forces_the_pure_python_index():
+    """``IBRL_NO_NUMBA=1``: no compiled index, the pure-Python one answers the same, asking for the compiled one fails clearly."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from ibrl.core import InstanceChain
+from ibrl.metrics import NSMMetric, _topk_kernels
+assert not _topk_kernels.AVAILABLE
+chain = InstanceChain(1, 2, feature_dtype=np.int64)
+chain.begin_episode(np.array([0]))
+for a in [0, 1, 0, 0, 1, 0, 0, 1]:
+    chain.append(a, np.array([a]), 0.0)
+metric = NSMMetric()
+metric.top_k_after_candidates = 0
+got = metric.top_k(chain, 2, "per_action")
+assert metric._top_k_state["compiled"] is False
+print([ids.tolist() for ids in got.ids])
+metric = NSMMetric()
+metric.top_k_compiled = True
+try:
+    metric.top_k(chain, 2, "per_action")
+except ImportError as exc:
+    assert "numba" in str(exc)
+else:
+    raise AssertionError("no ImportError")
+"""
+    env = {**os.environ, "IBRL_NO_NUMBA": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    chain = _chain(1, 2)
+    feed(chain, (None, np.array([0]), 0.0))
+    for a in [0, 1, 0, 0, 1, 0, 0, 1]:
+        feed(chain, (a, np.array([a]), 0.0))
+    want = TopKSelector(k=2, pool="per_action").select(chain, *NSMMetric().sparse_scores(chain))
+    assert out.stdout.strip() == str([ids.tolist() for ids in want.ids])

@@ -159,9 +159,13 @@ class HardMatchMetric(HistoryMetric):
     top_k_compiled: bool | None = None
 
     #: The top-K path takes over once the dense path's mean number of candidates per step (a
-    #: running mean over about 256 steps) exceeds this; 0: from the first call.  Below it the
-    #: dense path is the faster one (a few numpy gathers against the index's fixed cost).
-    top_k_after_candidates: float = 512.0
+    #: running mean over about 256 steps) exceeds this; 0: from the first call.  None (default):
+    #: 512, from the measurements in ``benchmarks/bench_metrics.py``: below it the dense path
+    #: is about as fast (the compiled index is at most ~10% faster on the benchmark stream; the
+    #: pure-Python one and the evicting path's merge are slower) and holds ~45 B less per
+    #: instance; never for the pure-Python index with weights that vary (wnnm with local
+    #: features), whose level scoring in Python is slower than the dense path.
+    top_k_after_candidates: float | None = None
 
     def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
         """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
@@ -189,8 +193,8 @@ class HardMatchMetric(HistoryMetric):
         zero), with more than 512 cache slots per index state
         (``n_pools * (k + 1)``), and for varying weights (wnnm with local
         features) on a chain with a capacity: their run scores read the
-        features of evicted instances.  It also declines while the stream is not aliased enough to pay for the
-        index: until the dense path's mean candidate count exceeds
+        features of evicted instances.  It also declines while the stream
+        is not aliased enough to pay for the index: until the dense path's mean candidate count exceeds
         :attr:`top_k_after_candidates` (it runs the dense path itself to
         count them).  Then it builds the index from the whole chain, drops
         the dense path's state (a later ``scores()`` rebuilds it) and
@@ -214,8 +218,10 @@ class HardMatchMetric(HistoryMetric):
             return None
         state = self.__dict__.get("_top_k_state")
         if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
-            if (self.top_k_after_candidates > 0 and self.__dict__.get("_top_k_chosen") != (k, pool)
-                    and not self._aliased_enough(chain)):
+            after = self.top_k_after_candidates
+            if after is None:
+                after = 512.0 if local is None or self._top_k_compiled() else math.inf
+            if after > 0 and self.__dict__.get("_top_k_chosen") != (k, pool) and not self._aliased_enough(chain, after):
                 return None
             self._top_k_chosen = (k, pool)  # plain data: after a restore, rebuild without waiting again
             state = self._top_k_state = self._start_top_k(chain, k, pool)
@@ -353,8 +359,8 @@ class HardMatchMetric(HistoryMetric):
                 m = reach + int(state["carry"][u - state["next_base"]])
             state["next_carry"][u - state["next_base"]] = m
 
-    def _aliased_enough(self, chain) -> bool:
-        """Run the dense path and update the running mean of its candidate count; True once it exceeds the threshold."""
+    def _aliased_enough(self, chain, threshold: float) -> bool:
+        """Run the dense path and update the running mean of its candidate count; True once it exceeds ``threshold``."""
         n = self.sparse_scores(chain)[0].shape[0]
         mean = self.__dict__.get("_candidates_mean")
         if mean is None or mean[0] != chain.uid:
@@ -362,7 +368,7 @@ class HardMatchMetric(HistoryMetric):
         else:
             mean = (chain.uid, mean[1] + (n - mean[1]) / 256.0)
         self._candidates_mean = mean
-        return mean[1] > self.top_k_after_candidates
+        return mean[1] > threshold
 
     def _start_top_k(self, chain, k: int, pool: str) -> dict:
         self._start_keys(chain)
