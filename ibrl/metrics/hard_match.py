@@ -194,9 +194,9 @@ class HardMatchMetric(HistoryMetric):
         (``n_pools * (k + 1)``), and for varying weights (wnnm with local
         features) on a chain with a capacity: their run scores read the
         features of evicted instances.  It also declines while the stream
-        is not aliased enough to pay for the index: until the dense path's mean candidate count exceeds
-        :attr:`top_k_after_candidates` (it runs the dense path itself to
-        count them).  Then it builds the index from the whole chain, drops
+        is not aliased enough to pay for the index: until the dense path's
+        mean candidate count exceeds :attr:`top_k_after_candidates` (it
+        runs the dense path itself to count them).  Then it builds the index from the whole chain, drops
         the dense path's state (a later ``scores()`` rebuilds it) and
         answers from then on.  Both paths are exact, so the switch changes
         no result.  Incremental when called after every append (the index
@@ -372,10 +372,8 @@ class HardMatchMetric(HistoryMetric):
 
     def _start_top_k(self, chain, k: int, pool: str) -> dict:
         self._start_keys(chain)
-        per_action = pool == "per_action"
-        n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
         compiled = self._top_k_compiled()
-        index = self._new_top_k_index(chain, per_action, k)
+        index = self._new_top_k_index(chain, pool == "per_action", k)
         return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
                 "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1), "compiled": compiled}
 
@@ -404,7 +402,8 @@ class HardMatchMetric(HistoryMetric):
         """Bytes of numpy state held by this metric (index buffers and scratch)."""
         index = sum(entry[0].nbytes for entry in getattr(self, "_index", {}).values())
         state = getattr(self, "_top_k_state", None)
-        suffix = 0 if state is None else state["index"].nbytes()
+        suffix = 0 if state is None else state["index"].nbytes() + sum(
+            state[name].nbytes for name in ("carry", "next_carry", "levels") if name in state)
         return index + getattr(self, "_dense", _EMPTY_VALS).nbytes + suffix
 
 
