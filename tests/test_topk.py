@@ -368,6 +368,7 @@ got = metric.top_k(chain, 2, "per_action")
 assert metric._top_k_state["compiled"] is False
 print([ids.tolist() for ids in got.ids])
 metric = NSMMetric()
+metric.top_k_after_candidates = 0
 metric.top_k_compiled = True
 try:
     metric.top_k(chain, 2, "per_action")
@@ -377,7 +378,8 @@ else:
     raise AssertionError("no ImportError")
 """
     env = {**os.environ, "IBRL_NO_NUMBA": "1"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
     chain = _chain(1, 2)
     feed(chain, (None, np.array([0]), 0.0))
     for a in [0, 1, 0, 0, 1, 0, 0, 1]:
