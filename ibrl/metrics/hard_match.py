@@ -27,6 +27,7 @@ from ibrl.core.protocols import Neighbourhood
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.float_features import warn_if_float_features
 from ibrl.metrics import _topk_kernels
+from ibrl.metrics.array_suffix_index import ArraySuffixIndex
 from ibrl.metrics.suffix_index import SuffixIndex
 
 
@@ -173,7 +174,7 @@ class HardMatchMetric(HistoryMetric):
         Same ids, scores, order and tie rule (ties towards the most recent),
         computed from a suffix index over the chain's key symbols
         (:class:`~ibrl.metrics.suffix_index.SuffixIndex`, or its compiled
-        twin :class:`~ibrl.metrics._topk_kernels.ArraySuffixIndex` when numba
+        twin :class:`~ibrl.metrics.array_suffix_index.ArraySuffixIndex` when numba
         is installed) without scoring every candidate.  When the score is a
         function of the match length (:meth:`uniform_weight`) a level
         yields its most recent positions only; with weights that vary
@@ -386,7 +387,7 @@ class HardMatchMetric(HistoryMetric):
     def _new_top_k_index(self, chain, per_action: bool, k: int):
         n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
         if self._top_k_compiled():
-            return _topk_kernels.ArraySuffixIndex(n_pools, cache, k, per_action)
+            return ArraySuffixIndex(n_pools, cache, k, per_action)
         return SuffixIndex(n_pools, cache)
 
     def top_k_touched(self) -> int:

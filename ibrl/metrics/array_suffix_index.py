@@ -1,0 +1,168 @@
+"""The compiled suffix index: :class:`ArraySuffixIndex`, the top-K path's index when numba is installed.
+
+The automaton, child lists and recency caches of
+:class:`~ibrl.metrics.suffix_index.SuffixIndex` in a few numpy arrays (see
+:mod:`ibrl.metrics._topk_kernels` for the layout), run by numba kernels
+(:mod:`ibrl.metrics._topk_query` for the queries).  Same answers, position
+for position; only plain data (numpy arrays and ints), so it pickles and
+saves as it is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ibrl.metrics._topk_kernels import M_CACHES, M_EDGES, M_LAST, M_SIZE, M_STATES, M_TOUCHED, N_COLS, N_META
+from ibrl.metrics._topk_kernels import M_BLOCK, M_CACHE, M_K, M_PER_ACTION, M_POOLS, _add, _lca_length, _path_positions
+from ibrl.metrics._topk_query import R_BOUNDS, R_COUNT, R_IDS, R_LEN, _emit, _query, _step, _step_local
+
+
+class ArraySuffixIndex:
+    """:class:`~ibrl.metrics.suffix_index.SuffixIndex` in numpy arrays with numba kernels (same answers).
+
+    Built for one request: ``n_pools`` pools (``n_actions`` per action, or
+    1), ``cache`` neighbours kept per pool, and the selector's ``k`` and
+    pool kind for the output order.  :meth:`add` appends a position;
+    :meth:`step` (optionally) appends one and answers the query, in the
+    layout ``TopKSelector.select`` returns.
+    """
+
+    def __init__(self, n_pools: int, cache: int, k: int, per_action: bool):
+        self.n_pools = n_pools
+        self.cache = cache
+        self.block_size = n_pools * (cache + 1)
+        self.st = np.empty((1024, N_COLS), dtype=np.int32)
+        self.st[0] = (0, -1, 0, -1, -1, -1, -1, -1, 1)  # the root owns no position
+        self.ed = np.empty((1024, 3), dtype=np.int32)
+        self.root = np.full(16, -1, dtype=np.int32)
+        self.caches = np.zeros(1024, dtype=np.int32)
+        self.pools = np.zeros(1024, dtype=np.uint8 if n_pools < 255 else np.int32)
+        self.meta = np.zeros(N_META, dtype=np.int64)
+        self.meta[M_STATES] = 1
+        self.meta[M_POOLS], self.meta[M_CACHE], self.meta[M_BLOCK] = n_pools, cache, self.block_size
+        self.meta[M_K], self.meta[M_PER_ACTION] = k, int(per_action)
+        self.sc = np.zeros((6, max(n_pools * cache, n_pools + 1)), dtype=np.int64)
+        self.out_s = np.zeros((n_pools, cache), dtype=np.float64)
+
+    @property
+    def size(self) -> int:
+        return int(self.meta[M_SIZE])
+
+    @property
+    def touched(self) -> int:
+        """Positions the last query looked at."""
+        return int(self.meta[M_TOUCHED])
+
+    def _prepare(self, symbol: int) -> None:
+        """Room in the arrays the Python side grows (the root column, the pools)."""
+        if symbol >= self.root.shape[0]:
+            grown = np.full(max(symbol + 1, 2 * self.root.shape[0]), -1, dtype=np.int32)
+            grown[: self.root.shape[0]] = self.root
+            self.root = grown
+        if self.meta[M_SIZE] >= self.pools.shape[0]:
+            self.pools = _grown(self.pools, self.pools.shape[0] + 1)
+
+    def add(self, symbol: int, previous_pool: int) -> None:
+        """Append the next position with ``symbol`` (int >= 0); the previous one votes in ``previous_pool`` (-1: none)."""
+        self._prepare(symbol)
+        while short := _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta, symbol, previous_pool,
+                            self.cache, self.block_size):
+            self._make_room(short)
+
+    def _make_room(self, short: int) -> None:
+        """Grow the array :func:`_room` named (1 ``st``, 2 ``ed``, 3 ``caches``) by an eighth."""
+        meta = self.meta
+        if short == 1:
+            self.st = _grown(self.st, int(meta[M_STATES]) + 2)
+        elif short == 2:
+            self.ed = _grown(self.ed, int(meta[M_EDGES]) + 64)  # again if one add needs more
+        else:
+            self.caches = _grown(self.caches, int(meta[M_CACHES]) + 64 * self.block_size)
+
+    def step(self, symbol: int, previous_pool: int, episode_length: int, levels: np.ndarray, weight: float):
+        """Append ``symbol`` (-1: nothing new), then ``(ids, scores, bounds, levels)`` for the newest position.
+
+        The score of match length ``m`` is ``levels[m]``; ``levels`` is
+        extended (running float sums of ``weight``) when a longer match is
+        held, and the returned one replaces it.  ``ids[bounds[p]:bounds[p +
+        1]]`` are pool ``p``'s neighbours, ascending (score, recency); a
+        global pool's are ``ids[:bounds[1]]`` (see :func:`_order`).
+        ``bounds`` is a list.
+        """
+        if symbol >= 0:
+            self._prepare(symbol)
+        total = self.n_pools * self.cache
+        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
+                  symbol, previous_pool, episode_length)
+        while r < -1:
+            self._make_room(-1 - r)
+            r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
+                      symbol, previous_pool, episode_length)
+        if r >= 0:
+            levels = extend_levels(levels, r, weight)
+            _emit(self.meta, self.sc, levels, ids, vals)
+        return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist(), levels
+
+    def step_local(self, symbol: int, previous_pool: int, episode_length: int, features, local, table):
+        """:meth:`step` with WNNM's varying weights: ``(ids, scores, bounds)`` (``features`` indexed by time id)."""
+        if symbol >= 0:
+            self._prepare(symbol)
+        total = self.n_pools * self.cache
+        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        while (r := _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s,
+                                ids, vals, symbol, previous_pool, episode_length, features, local, table)) < -1:
+            self._make_room(-1 - r)
+        return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist()
+
+    # the primitives the evicting path (HardMatchMetric with a capacity) builds on, as SuffixIndex's
+    @property
+    def last(self) -> int:
+        """The state of the newest position."""
+        return int(self.meta[M_LAST])
+
+    def lca_length(self, x: int, y: int) -> int:
+        return int(_lca_length(self.st, x, y))
+
+    def path_positions(self) -> list:
+        return _path_positions(self.st, self.meta).tolist()
+
+    def query(self, episode_length: int, level_scores: list, weight: float, floor: int = 0) -> tuple[list, list]:
+        """:meth:`SuffixIndex.query`'s answer (lists, best first), from the compiled query."""
+        out_ids = self.sc[R_IDS, : self.n_pools * self.cache].reshape((self.n_pools, self.cache))
+        out_m = self.sc[R_LEN, : self.n_pools * self.cache].reshape((self.n_pools, self.cache))
+        count = self.sc[R_COUNT, : self.n_pools]
+        _query(self.st, self.caches, self.pools, self.meta, episode_length, self.n_pools, self.cache, out_ids, out_m,
+               count, floor)
+        held_ids, held_scores = [], []
+        for p, n in enumerate(count.tolist()):
+            lengths = out_m[p, :n].tolist()
+            while lengths and len(level_scores) <= max(lengths):
+                level_scores.append(level_scores[-1] + weight)
+            held_ids.append(out_ids[p, :n].tolist())
+            held_scores.append([level_scores[m] for m in lengths])
+        return held_ids, held_scores
+
+    def nbytes(self) -> int:
+        """Bytes of the index's arrays (allocated)."""
+        return sum(a.nbytes for a in (self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc,
+                                      self.out_s))
+
+
+def _grown(a: np.ndarray, need: int) -> np.ndarray:
+    """A copy of ``a`` with at least ``need`` rows, about an eighth more than it had (zeros after)."""
+    n = a.shape[0]
+    grown = np.zeros((max(need, n + n // 8 + 64),) + a.shape[1:], dtype=a.dtype)
+    grown[:n] = a
+    return grown
+
+
+def extend_levels(levels: np.ndarray, need: int, w: float) -> np.ndarray:
+    """``levels`` (``levels[m]`` = the float sum of ``m`` weights ``w``, added one at a time as the dense path does) up to ``need``."""
+    grown = np.empty(max(need + 1, 2 * levels.shape[0]), dtype=np.float64)
+    grown[: levels.shape[0]] = levels
+    acc = float(levels[-1])
+    for m in range(levels.shape[0], grown.shape[0]):
+        acc = acc + w
+        grown[m] = acc
+    return grown
