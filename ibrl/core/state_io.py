@@ -98,6 +98,7 @@ BUILTIN_CLASSES: tuple[str, ...] = (
     "ibrl.metrics.neighbour_index:RadiusIndex",
     "ibrl.metrics.neighbour_index:TreeBlocks",
     "ibrl.metrics.suffix_index:SuffixIndex",
+    "ibrl.metrics.array_suffix_index:ArraySuffixIndex",
     "ibrl.envs.khepera.behaviours:ReflexAvoidance",
     "ibrl.envs.khepera.behaviours:Phototaxis",
     "ibrl.envs.highway_reflex:HighwayReflex",
