@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Regenerate docs/results/continuous/: CartPole-v1, the Khepera room with continuous observations
+# and highway-env with its Kinematics observation, for the instance-based presets and the
+# baselines, seeds 0-9, as Hydra multiruns; then ibrl-report per env (tables + learning curves).
+# Run from the repository root:
+#     bash docs/results/continuous/run.sh [cartpole] [khepera] [highway]   # default: all three
+# IBRL / IBRL_REPORT / SWEEP / JOBS override the commands, the sweep folder and the parallelism.
+# Every setting was chosen on seeds >= 100 (README.md).
+set -euo pipefail
+IBRL=${IBRL:-.venv/bin/ibrl}
+IBRL_REPORT=${IBRL_REPORT:-.venv/bin/ibrl-report}
+SWEEP=${SWEEP:-multirun/continuous}
+JOBS=${JOBS:-2}
+OUT=docs/results/continuous
+COMMON=("seed=range(10)" hydra/launcher=joblib hydra.launcher.n_jobs="$JOBS" train.progress=false
+        train.log_interval=0 output.checkpoint=false output.plots=false)
+ENVS=("$@")
+[[ ${#ENVS[@]} -eq 0 ]] && ENVS=(cartpole khepera highway)
+
+# env | the env's overrides (the issue's bare command for CartPole, plus the budget)
+declare -A ENV_ARGS=(
+  [cartpole]="env=gym env.id=CartPole-v1 arbiter=none train.steps=20000 train.eval_interval=2500"
+  [khepera]="env=khepera_continuous"
+  [highway]="env=gym env.id=highway-fast-v0 arbiter=none train.steps=2000 train.eval_interval=500"
+)
+# env | name | agent overrides (one multirun each; the name is the sweep subfolder)
+VARIANTS=(
+  "cartpole|mfec|agent=mfec"
+  "cartpole|kernel|agent=kernel"
+  "cartpole|tabular_q_bins|agent=tabular_q agent.obs_bins=8"
+  "cartpole|wnnm_bins|agent=wnnm agent.obs_bins=8 metric.global_features=[2,3]"
+  "cartpole|nsm_bins|agent=nsm agent.obs_bins=8"
+  "cartpole|random|agent=random"
+)
+
+for env in "${ENVS[@]}"; do
+  read -r -a env_args <<< "${ENV_ARGS[$env]}"
+  for variant in "${VARIANTS[@]}"; do
+    [[ ${variant%%|*} == "$env" ]] || continue
+    rest=${variant#*|}
+    name=${rest%%|*}
+    read -r -a overrides <<< "${rest#*|}"
+    "$IBRL" -m "${env_args[@]}" "${overrides[@]}" "${COMMON[@]}" hydra.sweep.dir="$SWEEP/$env/$name" > /dev/null
+  done
+  "$IBRL_REPORT" "$SWEEP/$env" --ignore hydra.launcher.n_jobs > /dev/null
+  cp "$SWEEP/$env"/learning_curves_*.png "$OUT/$env.png"
+  cp "$SWEEP/$env/report.csv" "$OUT/$env.csv"
+done
