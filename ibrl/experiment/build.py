@@ -9,6 +9,7 @@ arguments.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from typing import Any
 
 import gymnasium
@@ -29,16 +30,24 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
     declares ``max_episode_steps`` there and no ``TimeLimit`` horizon of its
     own (the ``.POMDP`` ids, whose default depends on the problem),
     otherwise to gymnasium's ``TimeLimit`` (every other env, the Khepera's
-    included).
+    included).  ``id`` may be gymnasium's ``"module:EnvId"``: the module is
+    imported first (it registers the id).
 
     Raises
     ------
     ConfigError
-        If ``max_episode_steps`` is not an integer >= 1.
+        If ``max_episode_steps`` is not an integer >= 1, or the module of a
+        ``"module:EnvId"`` cannot be imported.
     """
     import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
+    if ":" in id:  # gymnasium's "module:EnvId" form (e.g. highway_env:highway-fast-v0): the module registers the id
+        module, id = id.split(":", 1)
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ConfigError(f"env.id={module}:{id}: cannot import {module!r} ({exc})") from None
     spec = gymnasium.spec(id)
     if max_episode_steps is None:
         return gymnasium.make(spec, **kwargs)

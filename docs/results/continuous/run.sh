@@ -21,7 +21,7 @@ ENVS=("$@")
 declare -A ENV_ARGS=(
   [cartpole]="env=gym env.id=CartPole-v1 arbiter=none train.steps=20000 train.eval_interval=2500"
   [khepera]="env=khepera_continuous"
-  [highway]="env=gym env.id=highway-fast-v0 arbiter=none train.steps=2000 train.eval_interval=500"
+  [highway]="env=gym env.id=highway_env:highway-fast-v0 arbiter=none train.steps=600 train.eval_interval=300 eval.episodes=5"
 )
 # env | name | agent overrides (one multirun each; the name is the sweep subfolder)
 VARIANTS=(
@@ -31,6 +31,16 @@ VARIANTS=(
   "cartpole|wnnm_bins|agent=wnnm agent.obs_bins=8 metric.global_features=[2,3]"
   "cartpole|nsm_bins|agent=nsm agent.obs_bins=8"
   "cartpole|random|agent=random"
+  "khepera|kernel|agent=kernel"
+  "khepera|mfec|agent=mfec"
+  "khepera|tabular_q_bins|agent=tabular_q agent.obs_bins=4"
+  "khepera|wnnm_bins|agent=wnnm agent.obs_bins=4"
+  "khepera|nsm_bins|agent=nsm agent.obs_bins=4"
+  "khepera|random|agent=random"
+  # highway-env runs ~10 steps/s here: the two continuous-observation presets and random only
+  "highway|mfec|agent=mfec"
+  "highway|kernel|agent=kernel"
+  "highway|random|agent=random"
 )
 
 for env in "${ENVS[@]}"; do
