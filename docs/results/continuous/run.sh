@@ -23,6 +23,12 @@ declare -A ENV_ARGS=(
   [khepera]="env=khepera_continuous"
   [highway]="env=gym env.id=highway_env:highway-fast-v0 arbiter=none train.steps=600 train.eval_interval=300 eval.episodes=5"
 )
+# env | the figures of metrics.json that ibrl-report tabulates
+declare -A METRICS=(
+  [cartpole]="eval_return_mean eval_return_best wall_seconds"
+  [khepera]="final_distance_mm_mean min_distance_mm_mean starts_reached eval_return_mean wall_seconds"
+  [highway]="eval_return_mean eval_episode_length_mean eval_collisions wall_seconds"
+)
 # env | name | agent overrides (one multirun each; the name is the sweep subfolder)
 VARIANTS=(
   "cartpole|mfec|agent=mfec"
@@ -52,7 +58,7 @@ for env in "${ENVS[@]}"; do
     read -r -a overrides <<< "${rest#*|}"
     "$IBRL" -m "${env_args[@]}" "${overrides[@]}" "${COMMON[@]}" hydra.sweep.dir="$SWEEP/$env/$name" > /dev/null
   done
-  "$IBRL_REPORT" "$SWEEP/$env" --ignore hydra.launcher.n_jobs > /dev/null
+  "$IBRL_REPORT" "$SWEEP/$env" --ignore seed hydra.launcher.n_jobs --metrics ${METRICS[$env]} > /dev/null
   cp "$SWEEP/$env"/learning_curves_*.png "$OUT/$env.png"
   cp "$SWEEP/$env/report.csv" "$OUT/$env.csv"
 done
