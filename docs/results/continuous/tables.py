@@ -39,7 +39,8 @@ def _at_step(run: Path, step: int) -> float:
 
 def _cell(values: list[float]) -> str:
     s = summarise(values)
-    return f"{s['mean']:.1f} ± {s['ci95']:.1f}"
+    digits = 2 if abs(s["mean"]) < 10 else 1
+    return f"{s['mean']:.{digits}f} ± {s['ci95']:.{digits}f}"
 
 
 def main(argv: list[str] | None = None) -> None:
