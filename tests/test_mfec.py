@@ -137,3 +137,34 @@ def test_mfec_learns_cartpole_with_its_defaults():
     agent = make_agent("mfec", env.observation_space, env.action_space, seed=3)
     # measured 102.9 with this seed (8k steps, ~10 s); random play scores about 22
     assert _train_and_eval(agent, "CartPole-v1", 8_000, seed=3) > 60.0
+
+
+def _cli_preset(*overrides):
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_module("ibrl.conf", version_base="1.3"):
+            return compose("config", overrides=["env=gym", "env.id=CartPole-v1", "agent=mfec", "arbiter=none",
+                                                *overrides])
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def test_the_cli_preset_uses_the_raw_observation_and_21_neighbours():
+    # chosen on CartPole seeds 100-119 (docs/results/continuous/README.md); the class keeps k = 11, robust
+    agent = _cli_preset().agent
+    assert agent._target_ == "ibrl.agents.MFECAgent" and agent.k == 21 and agent.obs_scale is None
+    assert _cli_preset("agent.k=5").agent.k == 5
+
+
+@pytest.mark.slow
+def test_the_cli_preset_learns_cartpole():
+    from hydra.utils import instantiate
+
+    env = gymnasium.make("CartPole-v1")
+    agent = instantiate(_cli_preset().agent, observation_space=env.observation_space,
+                        action_space=env.action_space, seed=101)
+    # measured 208.6 with this seed (8k steps); the class defaults give 98.3, random play about 22
+    assert _train_and_eval(agent, "CartPole-v1", 8_000, seed=101) > 140.0
