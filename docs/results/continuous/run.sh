@@ -4,6 +4,8 @@
 # baselines, seeds 0-9, as Hydra multiruns; then ibrl-report per env (tables + learning curves).
 # Run from the repository root:
 #     bash docs/results/continuous/run.sh [cartpole] [khepera] [highway]   # default: all three
+# 170 runs; on a shared 2-core machine, one job at a time: CartPole ~20 min, Khepera ~12 min,
+# highway-env (~10 steps/s) about an hour.  Then tables.py prints the README's tables.
 # IBRL / IBRL_REPORT / SWEEP / JOBS override the commands, the sweep folder and the parallelism.
 # Every setting was chosen on seeds >= 100 (README.md).
 set -euo pipefail
@@ -43,9 +45,11 @@ VARIANTS=(
   "khepera|wnnm_bins|agent=wnnm agent.obs_bins=4"
   "khepera|nsm_bins|agent=nsm agent.obs_bins=4"
   "khepera|random|agent=random"
-  # highway-env runs ~10 steps/s here: the two continuous-observation presets and random only
+  # highway-env runs ~10 steps/s here (a shared 2-core machine): no binned nsm
   "highway|mfec|agent=mfec"
   "highway|kernel|agent=kernel"
+  "highway|tabular_q_bins|agent=tabular_q agent.obs_bins=4"
+  "highway|wnnm_bins|agent=wnnm agent.obs_bins=4 metric.global_features=[2,3]"
   "highway|random|agent=random"
 )
 

@@ -48,6 +48,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("sweep", type=Path)
     parser.add_argument("--steps", type=int, nargs="*", default=[])
     parser.add_argument("--metrics", nargs="*", default=[])
+    parser.add_argument("--decimals", type=int, default=0, help="of the per-seed values")
     args = parser.parse_args(argv)
     columns = [f"return @{s}" for s in args.steps] + args.metrics
     print("| variant | seeds | " + " | ".join(columns) + " | per seed (last column) |")
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
         table += [[float(json.loads((r / "metrics.json").read_text())[m]) for r in runs.values()]
                   for m in args.metrics]
         seeds = f"{min(runs)}–{max(runs)}" if len(runs) > 1 else str(min(runs))
-        per_seed = ", ".join(f"{v:.0f}" if abs(v) >= 10 else f"{v:.2g}" for v in table[-1])
+        per_seed = ", ".join(f"{v:.{args.decimals}f}" for v in table[-1])
         print(f"| `{variant.name}` | {seeds} | " + " | ".join(_cell(v) for v in table) + f" | {per_seed} |")
 
 
