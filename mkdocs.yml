@@ -28,7 +28,7 @@ nav:
       - "Khepera: longer training": results/khepera/longer/report.md
       - POMDP comparison table: results/comparison/README.md
       - "POMDP comparison: full report": results/comparison/report.md
-      - Continuous observations (CartPole): results/continuous/README.md
+      - "Continuous observations: CartPole, Khepera, highway-env": results/continuous/README.md
   - API reference: api.md
 exclude_docs: |
   img/*.py
