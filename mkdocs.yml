@@ -32,6 +32,7 @@ nav:
   - API reference: api.md
 exclude_docs: |
   img/*.py
+  results/continuous/*.py
   hooks/
 hooks:
   - docs/hooks/sphinx_roles.py
