@@ -240,7 +240,10 @@ class MFECAgent(BaseAgent):
         optimistic).
     obs_scale:
         Units of ``Box`` features (``"robust"``, ``"bounds"`` or ``None``
-        for raw; :class:`ibrl.core.encoders.ScalingEncoder`).
+        for raw; :class:`ibrl.core.encoders.ScalingEncoder`).  The defaults
+        (raw observation, ``k`` 21) were chosen on CartPole-v1 seeds
+        100-119: robust scaling gave 194 against 248 greedy return at 20k
+        steps (seeds 100-109), ``k`` 11 gave 227 against 266 (seeds 100-119).
     projection_above, projection_dim:
         Observations wider than ``projection_above`` features are embedded
         by a fixed Gaussian random projection to ``projection_dim``.
@@ -253,9 +256,9 @@ class MFECAgent(BaseAgent):
         Naming the first invalid parameter.
     """
 
-    def __init__(self, observation_space: Any, action_space: Any, k: int = 11, gamma: float = 0.99,
+    def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
-                 obs_scale: str | None = "robust", projection_above: int = 64, projection_dim: int = 32,
+                 obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,
                  seed: int | None = None):
         self.observation_space = observation_space
         self.action_space = action_space
