@@ -260,7 +260,7 @@ def test_make_env_puts_the_horizon_where_the_env_declares_it(env_id, horizon):
 
 
 def test_make_env_imports_the_module_of_a_module_colon_id(tmp_path, monkeypatch):
-    from ibrl.core.errors import ConfigError
+    from ibrl.core.errors import ConfigError, UnknownNameError
     from ibrl.experiment.build import make_env
 
     # a module that registers an id when imported, as highway_env does for highway-fast-v0
@@ -269,7 +269,7 @@ def test_make_env_imports_the_module_of_a_module_colon_id(tmp_path, monkeypatch)
         "gymnasium.register('IbrlProbe-v0', entry_point='gymnasium.envs.classic_control:CartPoleEnv',"
         " max_episode_steps=9)\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(gymnasium.error.NameNotFound):
+    with pytest.raises(UnknownNameError, match="env.id=IbrlProbe-v0"):
         make_env("IbrlProbe-v0")
     env = make_env("ibrl_probe_envs:IbrlProbe-v0")
     assert env.spec.id == "IbrlProbe-v0" and env.spec.max_episode_steps == 9
