@@ -192,6 +192,27 @@ def test_a_bug_keeps_its_traceback(tmp_path):
     assert "Traceback" in proc.stderr and "RuntimeError: a bug, not an input error" in proc.stderr
 
 
+def test_an_input_error_during_training_is_reported_once(tmp_path):
+    # the env starts paying NaN after 10 steps: the agent refuses the reward mid-run
+    script = ("import sys, math, ibrl.experiment.app as app\n"
+              "from ibrl.envs.pomdp.env import POMDPEnv\n"
+              "step, calls = POMDPEnv.step, [0]\n"
+              "def nan_later(self, action):\n"
+              "    obs, r, term, trunc, info = step(self, action)\n"
+              "    calls[0] += 1\n"
+              "    return obs, (math.nan if calls[0] > 10 else r), term, trunc, info\n"
+              "POMDPEnv.step = nan_later\nsys.argv = ['ibrl', *sys.argv[1:]]\napp.main()\n")
+    proc = subprocess.run([sys.executable, "-c", script, *TINY], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=240, env=env_without_full_error())
+    line = fails_in_one_line(proc, "reward")
+    assert "run failed" not in proc.stdout + proc.stderr  # the console shows the error once, on stderr
+    (folder,) = run_folders(tmp_path)
+    assert "run failed at step" in (folder / "ibrl.log").read_text()  # the log file keeps the run's own record
+    assert json.loads((folder / "status.json").read_text())["status"] == "failed"
+    message = line.split(": ", 3)[3]  # "ibrl: error: <Class>: <message>"
+    assert f"run failed at step 10: {message}" in (folder / "ibrl.log").read_text()
+
+
 @pytest.mark.slow
 def test_a_multirun_runs_every_job_and_fails_without_traceback(tmp_path):
     proc = cli("-m", *TINY, "train.steps=-5,20", cwd=tmp_path)

@@ -210,11 +210,30 @@ def _log_to_files(level: int, message: str) -> None:
             handler.handle(record)
 
 
+def _reported_once(record: logging.LogRecord) -> bool:
+    """Console filter: a run failure from the user's input is left to the one line on stderr (the log file keeps it)."""
+    return full_error_wanted() or not isinstance(getattr(record, "run_failure", None), IbrlError)
+
+
+@contextlib.contextmanager
+def _console_leaves_user_errors_to_stderr():
+    consoles = [h for h in logging.getLogger().handlers
+                if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)]
+    for handler in consoles:
+        handler.addFilter(_reported_once)
+    try:
+        yield
+    finally:
+        for handler in consoles:
+            handler.removeFilter(_reported_once)
+
+
 @hydra.main(version_base="1.3", config_path="pkg://ibrl.conf", config_name="config")
 def _hydra_main(cfg: DictConfig) -> float | None:
     hc = HydraConfig.get()
     try:
-        metrics = execute(cfg, Path(hc.runtime.output_dir), list(hc.overrides.task))
+        with _console_leaves_user_errors_to_stderr():
+            metrics = execute(cfg, Path(hc.runtime.output_dir), list(hc.overrides.task))
     except IbrlError as exc:
         if full_error_wanted():
             raise

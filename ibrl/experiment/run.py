@@ -160,7 +160,8 @@ class Run:
         original error is the one reported; files written earlier (the last
         checkpoint, the logs) are atomic and stay valid.
         """
-        log.error("run failed at step %d: %s", self.state.step, exc)
+        # run_failure lets the CLI keep this line off the console when it reports the error itself, once
+        log.error("run failed at step %d: %s", self.state.step, exc, extra={"run_failure": exc})
         for write in (lambda: self.logs.write(self.loop),
                       lambda: self.status.write(self.loop, "failed", error=f"{type(exc).__name__}: {exc}")):
             try:
