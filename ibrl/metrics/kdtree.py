@@ -134,7 +134,6 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
     If ``labels`` is not empty, only ids ``u`` with ``labels[u % modulus]``
     (``labels[u]`` if ``modulus`` is 0) equal to ``label`` are kept.
     """
-    d = x.shape[0]
     stack = np.empty(64, dtype=np.int64)
     stack[0], top = 0, 1
     while top > 0:
@@ -154,38 +153,36 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
             row = perm[i]
             if row < min_row:
                 continue
-            s = 0.0
-            for j in range(d):
-                g = pts[i, j] - x[j]
-                s += g * g
-            if s <= r2:
-                u = offset + row
-                if labels.shape[0] and labels[u % modulus if modulus else u] != label:
-                    continue
-                out_ids[count] = u
-                for j in range(d):
-                    out_pts[count, j] = pts[i, j]
-                count += 1
+            count = _propose(pts, i, offset + row, x, r2, out_ids, out_pts, count, labels, modulus, label)
     return count
 
 
 def _scan_radius_into(points, x, r2, offset, out_ids, out_pts, count, labels, modulus, label):
     """:func:`_radius_into` by brute force over every row of ``points``."""
-    n, d = points.shape
-    for i in range(n):
-        s = 0.0
-        for j in range(d):
-            g = points[i, j] - x[j]
-            s += g * g
-        if s <= r2:
-            u = offset + i
-            if labels.shape[0] and labels[u % modulus if modulus else u] != label:
-                continue
-            out_ids[count] = u
-            for j in range(d):
-                out_pts[count, j] = points[i, j]
-            count += 1
+    for i in range(points.shape[0]):
+        count = _propose(points, i, offset + i, x, r2, out_ids, out_pts, count, labels, modulus, label)
     return count
+
+
+def _row_sq(points, i, x):
+    """Squared distance of row ``i`` of ``points`` to ``x``, summed feature by feature in order."""
+    s = 0.0
+    for j in range(x.shape[0]):
+        g = points[i, j] - x[j]
+        s += g * g
+    return s
+
+
+def _propose(points, i, u, x, r2, out_ids, out_pts, count, labels, modulus, label):
+    """Append id ``u`` and row ``i`` of ``points`` to the outputs if within ``r2`` and of ``label``; the new count."""
+    if _row_sq(points, i, x) > r2:
+        return count
+    if labels.shape[0] and labels[u % modulus if modulus else u] != label:
+        return count
+    out_ids[count] = u
+    for j in range(x.shape[0]):
+        out_pts[count, j] = points[i, j]
+    return count + 1
 
 
 def _offer(best_sq, best_row, count, s, row):
@@ -205,7 +202,6 @@ def _offer(best_sq, best_row, count, s, row):
 
 def _knn_into(pts, perm, starts, ends, children, box_lo, box_hi, x, skip, offset, best_sq, best_row, count):
     """Offer ``(sq, offset + row)`` of every row not in ``skip`` to the top-``k`` lists (by ``(sq, row)``); the new count."""
-    d = x.shape[0]
     k = best_sq.shape[0]
     stack = np.empty(64, dtype=np.int64)
     stack[0], top = 0, 1
@@ -229,36 +225,22 @@ def _knn_into(pts, perm, starts, ends, children, box_lo, box_hi, x, skip, offset
             row = perm[i]
             if skip[row]:
                 continue
-            s = 0.0
-            for j in range(d):
-                g = pts[i, j] - x[j]
-                s += g * g
-            count = _offer(best_sq, best_row, count, s, offset + row)
+            count = _offer(best_sq, best_row, count, _row_sq(pts, i, x), offset + row)
     return count
 
 
 def _scan_knn_into(points, x, offset, best_sq, best_row, count):
     """:func:`_knn_into` by brute force over every row of ``points``."""
-    n, d = points.shape
-    for i in range(n):
-        s = 0.0
-        for j in range(d):
-            g = points[i, j] - x[j]
-            s += g * g
-        count = _offer(best_sq, best_row, count, s, offset + i)
+    for i in range(points.shape[0]):
+        count = _offer(best_sq, best_row, count, _row_sq(points, i, x), offset + i)
     return count
 
 
 def _rows_knn_into(points, rows, x, best_sq, best_row, count):
     """:func:`_knn_into` by brute force over the given ``rows`` of ``points``."""
-    d = x.shape[0]
     for m in range(rows.shape[0]):
         row = rows[m]
-        s = 0.0
-        for j in range(d):
-            g = points[row, j] - x[j]
-            s += g * g
-        count = _offer(best_sq, best_row, count, s, row)
+        count = _offer(best_sq, best_row, count, _row_sq(points, row, x), row)
     return count
 
 
@@ -275,6 +257,8 @@ if AVAILABLE:
     _swap = numba.njit(cache=True, inline="always")(_swap)
     _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
     _offer = numba.njit(cache=True, inline="always")(_offer)
+    _row_sq = numba.njit(cache=True, inline="always")(_row_sq)
+    _propose = numba.njit(cache=True, inline="always")(_propose)
     _build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into = (
         numba.njit(cache=True)(f)
         for f in (_build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into))
