@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ibrl.agents import _kernels
 from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 from ibrl.core.protocols import Neighbourhood
@@ -29,6 +30,8 @@ class _MeanEstimator(Params):
                 return rows.mean(axis=0)
             w = neighbourhood.scores[0]
             return (w @ rows) * (1.0 / sum(w.tolist()))
+        if not self.weighted and _kernels.ENABLED:
+            return _kernels.uniform_means(chain.q_buf, neighbourhood.ids, chain.capacity or 0, float(self.fallback))
         q = [float(self.fallback)] * chain.n_actions
         for a, ids in enumerate(neighbourhood.ids):
             if ids.shape[0]:
@@ -37,7 +40,7 @@ class _MeanEstimator(Params):
                     w = neighbourhood.scores[a]
                     q[a] = float(w @ vals) / sum(w.tolist())
                 else:
-                    q[a] = sum(vals.tolist()) / ids.shape[0]
+                    q[a] = _kernels.sequential_sum(vals.tolist()) / ids.shape[0]  # the kernel's order
         return np.array(q)
 
 

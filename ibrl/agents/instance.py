@@ -155,8 +155,10 @@ class InstanceAgent(BaseAgent):
         features = self.encoder.encode(obs)
         previous = self._previous = self._neighbourhood
         # action, reward and features are validated above (encoder built for this chain)
-        self.chain._append_validated(action, features, reward, bool(terminated))
-        self.true_states.record(self.chain.newest, true_state_of(info), self.chain.start)
+        chain = self.chain
+        chain._append_validated(action, features, reward, bool(terminated))
+        if info is not None or self.true_states:  # an empty store has nothing to drop for an unknown state
+            self.true_states.record(chain.end - 1, true_state_of(info), chain.start)
         q = self._evaluate_newest()
         if self.learning and previous is not None:
             self.update.update(self.chain, previous, action, reward, q, bool(terminated))

@@ -17,9 +17,11 @@ class _SeededPolicy(Params):
 
     @property
     def rng(self) -> np.random.Generator:
-        if not hasattr(self, "_rng"):
+        try:
+            return self._rng
+        except AttributeError:
             self.seed(None)  # unseeded until an agent seeds it; agents always do
-        return self._rng
+            return self._rng
 
     def get_state(self) -> dict:
         return self.rng.bit_generator.state
@@ -31,8 +33,11 @@ class _SeededPolicy(Params):
         """A maximiser of ``q``; ties broken uniformly by the generator."""
         values = q.tolist()  # a handful of actions: plain Python beats numpy calls here
         top = max(values)
-        if values.count(top) == 1:
+        tied = values.count(top)
+        if tied == 1:
             return values.index(top)
+        if tied == len(values):  # all tied (e.g. a fresh memory): the same draw as from the list of all actions
+            return int(self.rng.integers(tied))
         best = [a for a, v in enumerate(values) if v == top]
         return best[int(self.rng.integers(len(best)))]
 
@@ -49,8 +54,10 @@ class EpsilonGreedy(_SeededPolicy):
 
     def select(self, q: np.ndarray, greedy: bool = False, context=None) -> int:
         """ε-greedy on ``q``; ``context`` is not used."""
-        if not greedy and self.epsilon and self.rng.random() < self.epsilon:
-            return int(self.rng.integers(q.shape[0]))
+        if not greedy and self.epsilon:
+            rng = self.rng
+            if rng.random() < self.epsilon:
+                return int(rng.integers(q.shape[0]))
         return self.greedy_action(q)
 
 

@@ -18,6 +18,7 @@ import warnings
 
 import numpy as np
 
+from ibrl.agents import _kernels
 from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 from ibrl.core.protocols import Neighbourhood
@@ -99,6 +100,9 @@ class WNNMUpdate(UpdateRuleBase):
         d = previous.scores[action]
         coef = self.spreading_coefficient(d)
         target = reward if terminal else reward + self.gamma * max(q_now.tolist())
+        if _kernels.ENABLED:
+            _kernels.wnnm_update(chain.q_buf, ids, d, chain.capacity or 0, action, target, coef)
+            return
         slots = chain.slot_of(ids)
         column = chain.q_buf[:, action]  # a view: 1-D gathers are much cheaper than 2-D fancy indexing
         current = column[slots]
@@ -126,13 +130,15 @@ class NSMUpdate(UpdateRuleBase):
         ids = previous.ids[action]
         if ids.shape[0] == 0:
             return
+        # Every target is read before any voter moves: voters i and i+1 can both vote for one
+        # action, and i's target reads Q[i+1] (the update is simultaneous, not ordered).
+        if _kernels.ENABLED:
+            _kernels.nsm_update(chain.q_buf, chain.rewards_buf, chain.terminal_buf, ids, chain.capacity or 0, action,
+                                self.beta, self.gamma)
+            return
         if ids.shape[0] <= _PYTHON_BELOW:
-            # A handful of voters: a Python loop costs less than a dozen numpy calls.  Every target
-            # is read before any voter moves, as on the numpy path: voters i and i+1 can both vote
-            # for one action, and i's target reads Q[i+1] (the update is simultaneous, not ordered).
             # A handful of voters: one gather per column, then plain floats (fewer numpy calls than a
-            # loop over voters).  Every target is read before any voter moves, as on the numpy path:
-            # voters i and i+1 can both vote for one action, and i's target reads Q[i+1].
+            # loop over voters).
             beta, gamma = self.beta, self.gamma
             slots, succ = chain.slot_of(ids), chain.slot_of(ids + 1)
             column = chain.q_buf[:, action]

@@ -263,7 +263,8 @@ class InstanceChain:
     def _append_validated(self, action: int, features: np.ndarray, reward: float, terminal: bool) -> int:
         """``append`` for callers that already validated everything (an agent with its Encoder,
         ``check_action`` and ``check_reward``): skips the second round of checks on the hot path."""
-        if self.end == 0 or self.terminal_buf[self.slot_of(self.end - 1)]:
+        end = self.end
+        if end == 0 or self.terminal_buf[end - 1 if self.capacity is None else (end - 1) % self.capacity]:
             raise InvalidInstanceError("InstanceChain.append: call begin_episode(obs) first (no episode is open)")
         return self._store(action, features, reward, terminal)
 
@@ -298,12 +299,15 @@ class InstanceChain:
 
     def _store(self, action: int, features: np.ndarray, reward: float, terminal: bool) -> int:
         t = self.end
-        if self.capacity is None or t < self.capacity:
-            if t >= self.physical_size:
+        capacity = self.capacity
+        if capacity is None or t < capacity:
+            if t >= self.actions_buf.shape[0]:
                 self._grow()
-        elif t - self.start >= self.capacity:
-            self.start += 1  # evict the oldest: its slot is the one t reuses
-        s = self.slot_of(t)
+            s = t
+        else:
+            if t - self.start >= capacity:
+                self.start += 1  # evict the oldest: its slot is the one t reuses
+            s = t % capacity
         self.actions_buf[s] = action
         self.features_buf[s] = features
         self.rewards_buf[s] = reward

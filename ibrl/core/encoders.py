@@ -194,6 +194,8 @@ class Encoder:
             # Hot path for one flat integer part: checking a few codes in Python beats several
             # numpy calls on a 10-element array.
             shape, lows, ends, offset = fast
+            if type(obs) is int and not shape and lows[0] <= obs < ends[0]:  # a Discrete space's own int
+                return np.array((obs - lows[0],), dtype=self.dtype)
             arr = obs if type(obs) is np.ndarray else np.asarray(obs)
             if arr.shape == shape and arr.dtype.kind in "iu":
                 codes = arr.reshape(-1).tolist()

@@ -22,21 +22,10 @@ position ``i`` (0: none); ``meta`` (int64) = counters and the request.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:  # optional: the ``fast`` extra
-    if os.environ.get("IBRL_NO_NUMBA", "") not in ("", "0"):
-        raise ImportError("IBRL_NO_NUMBA is set")
-    import numba
+from ibrl.core.compiled import AVAILABLE, jit  # noqa: F401  (AVAILABLE: the index's switch, re-exported)
 
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - depends on the environment
-    numba = None
-    AVAILABLE = False
-
-# columns of ``st``
 LEN, LINK, FSYM, FTGT, EHEAD, FCHILD, NSIB, BLOCK, CLONE = range(9)
 N_COLS = 9
 # columns of ``ed``
@@ -45,9 +34,7 @@ ESYM, ETGT, ENEXT = range(3)
 M_STATES, M_EDGES, M_CACHES, M_LAST, M_SIZE, M_TOUCHED, M_POOLS, M_CACHE, M_BLOCK, M_K, M_PER_ACTION = range(11)
 N_META = 11
 
-
-def _jit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
+_jit = jit
 
 
 # ------------------------------------------------------------------ growth

@@ -21,19 +21,10 @@ other than ``0``; the index then uses scipy's ``cKDTree``.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-try:  # the `fast` extra
-    if os.environ.get("IBRL_NO_NUMBA", "") not in ("", "0"):
-        raise ImportError("IBRL_NO_NUMBA is set")
-    import numba
-except ImportError:  # pragma: no cover - depends on the install
-    numba = None
+from ibrl.core.compiled import AVAILABLE, numba  # noqa: F401  (AVAILABLE: this backend's switch, re-exported)
 
-#: Whether the compiled backend can be used (numba installed and not disabled by ``IBRL_NO_NUMBA``).
-AVAILABLE = numba is not None
 
 def _build(points, leafsize):
     """``(perm, pts, starts, ends, children, box_lo, box_hi)``: the tree over ``points``; node 0 is the root.

@@ -1,0 +1,88 @@
+"""Compiled per-step arithmetic of the update rules and estimators (numba, the optional ``fast`` extra).
+
+Each kernel is the exact twin of a numpy/Python path in
+:mod:`ibrl.agents.updates` or :mod:`ibrl.agents.estimators`: the same
+floating-point operations in the same order, so results are bit-identical
+(the tests compare both).  They pay off because a step touches only the
+K neighbours of each action: a dozen numpy calls on 8-element arrays cost
+far more than the arithmetic.  :data:`ENABLED` says whether the rules use
+them (:data:`ibrl.core.compiled.AVAILABLE`; tests switch it off to run the
+twins).
+
+Slots: ``capacity`` is the chain's capacity, 0 for an unbounded chain
+(slot = time id); otherwise slot = time id % capacity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ibrl.core.compiled import AVAILABLE, jit
+
+#: Whether :mod:`ibrl.agents.updates` and :mod:`ibrl.agents.estimators` call these kernels.
+ENABLED = AVAILABLE
+
+
+@jit
+def _row_max(q, s):
+    """``max(q[s])`` as Python's ``max`` returns it: the first of the largest (no NaN in a chain)."""
+    best = q[s, 0]
+    for b in range(1, q.shape[1]):
+        if q[s, b] > best:
+            best = q[s, b]
+    return best
+
+
+@jit
+def nsm_update(q, rewards, terminal, ids, capacity, action, beta, gamma):
+    """McCallum's rule on the voters ``ids`` for ``action``: all targets read before any voter moves.
+
+    ``q[i, action] = (1 - beta) * q[i, action] + beta * (rewards[i+1] + gamma * (0 if terminal[i+1] else max q[i+1]))``.
+    """
+    n = ids.shape[0]
+    moved = np.empty(n)
+    for j in range(n):
+        s = ids[j] % capacity if capacity else ids[j]
+        u = (ids[j] + 1) % capacity if capacity else ids[j] + 1
+        bootstrap = 0.0 if terminal[u] else _row_max(q, u)
+        moved[j] = (1.0 - beta) * q[s, action] + beta * (rewards[u] + gamma * bootstrap)
+    for j in range(n):
+        q[ids[j] % capacity if capacity else ids[j], action] = moved[j]
+
+
+@jit
+def wnnm_update(q, ids, d, capacity, action, target, coef):
+    """Eq. 2 on the neighbours ``ids`` (distinct) for ``action``: ``q += (target - q) * (d * coef)``."""
+    for j in range(ids.shape[0]):
+        s = ids[j] % capacity if capacity else ids[j]
+        current = q[s, action]
+        q[s, action] = current + (target - current) * (d[j] * coef)
+
+
+@jit
+def uniform_means(q, ids, capacity, fallback):
+    """Per action ``a``: the mean of ``q[ids[a], a]`` summed in order, ``fallback`` without neighbours."""
+    n_actions = len(ids)
+    out = np.empty(n_actions)
+    for a in range(n_actions):
+        members = ids[a]
+        n = members.shape[0]
+        if n == 0:
+            out[a] = fallback
+            continue
+        total = 0.0
+        for j in range(n):
+            total += q[members[j] % capacity if capacity else members[j], a]
+        out[a] = total / n
+    return out
+
+
+def sequential_sum(values) -> float:
+    """``values`` added left to right from 0.0: the kernels' order on every Python (``sum`` of floats is compensated from 3.12)."""
+    total = 0.0
+    for v in values:
+        total += v
+    return total
+
+
+__all__ = ["ENABLED", "nsm_update", "wnnm_update", "uniform_means", "sequential_sum"]
