@@ -60,20 +60,19 @@ def wnnm_update(q, ids, d, capacity, action, target, coef):
 
 
 @jit
-def uniform_means(q, ids, capacity, fallback):
-    """Per action ``a``: the mean of ``q[ids[a], a]`` summed in order, ``fallback`` without neighbours."""
-    n_actions = len(ids)
+def uniform_means(q, ids, bounds, capacity, fallback):
+    """Per action ``a``: the mean of ``q[ids[bounds[a]:bounds[a + 1]], a]`` summed in order, ``fallback`` without neighbours."""
+    n_actions = len(bounds) - 1
     out = np.empty(n_actions)
     for a in range(n_actions):
-        members = ids[a]
-        n = members.shape[0]
-        if n == 0:
+        lo, hi = bounds[a], bounds[a + 1]
+        if hi == lo:
             out[a] = fallback
             continue
         total = 0.0
-        for j in range(n):
-            total += q[members[j] % capacity if capacity else members[j], a]
-        out[a] = total / n
+        for j in range(lo, hi):
+            total += q[ids[j] % capacity if capacity else ids[j], a]
+        out[a] = total / (hi - lo)
     return out
 
 

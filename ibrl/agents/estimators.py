@@ -22,16 +22,16 @@ class _MeanEstimator(Params):
     def estimate(self, chain, neighbourhood: Neighbourhood) -> np.ndarray:
         """float64 vector of length ``n_actions``; ``fallback`` for an action without neighbours."""
         if neighbourhood.pooled:
-            ids = neighbourhood.ids[0]
+            ids, w = neighbourhood.members(0)
             if ids.shape[0] == 0:
                 return np.full(chain.n_actions, float(self.fallback))
-            rows = chain.q_buf[chain.slot_of(ids)]
+            rows = chain.q_buf.take(chain.slot_of(ids), axis=0)  # the rows q_buf[slots], gathered faster
             if not self.weighted:
                 return rows.mean(axis=0)
-            w = neighbourhood.scores[0]
             return (w @ rows) * (1.0 / sum(w.tolist()))
         if not self.weighted and _kernels.ENABLED:
-            return _kernels.uniform_means(chain.q_buf, neighbourhood.ids, chain.capacity or 0, float(self.fallback))
+            ids, _, bounds = neighbourhood.flat()
+            return _kernels.uniform_means(chain.q_buf, ids, bounds, chain.capacity or 0, float(self.fallback))
         q = [float(self.fallback)] * chain.n_actions
         for a, ids in enumerate(neighbourhood.ids):
             if ids.shape[0]:

@@ -75,10 +75,10 @@ class TopKSelector(Params):
             if ids.shape[0] > k:
                 chosen = top_k(scores, k)
                 ids, scores = ids[chosen], scores[chosen]
-            return Neighbourhood((ids,) * chain.n_actions, (scores,) * chain.n_actions, True)
+            return Neighbourhood.from_flat(ids, scores, [0, ids.shape[0]], True, chain.n_actions)
         n_actions = chain.n_actions
         if ids.shape[0] == 0:
-            return Neighbourhood((_EMPTY_IDS,) * n_actions, (_EMPTY_VALS,) * n_actions, False)
+            return Neighbourhood.from_flat(_EMPTY_IDS, _EMPTY_VALS, [0] * (n_actions + 1), False, n_actions)
         nxt = chain.actions_buf[chain.slot_of(ids + 1)]
         if ids.shape[0] <= _PYTHON_BELOW:
             # Few candidates: bucket and sort in Python (ties: the later id wins, as below).
@@ -86,23 +86,23 @@ class TopKSelector(Params):
             for i, score, a in zip(ids.tolist(), scores.tolist(), nxt.tolist()):
                 if a >= 0:
                     buckets[a].append((score, i))
-            per_ids, per_scores = [], []
+            chosen, cut = [], [0]
             for bucket in buckets:
                 bucket.sort()
-                top = bucket[-k:]
-                per_ids.append(np.array([i for _, i in top], dtype=np.int64))
-                per_scores.append(np.array([s for s, _ in top], dtype=np.float64))
-            return Neighbourhood(tuple(per_ids), tuple(per_scores), False)
+                chosen += bucket[-k:]
+                cut.append(len(chosen))
+            return Neighbourhood.from_flat(np.array([i for _, i in chosen], dtype=np.int64),
+                                           np.array([s for s, _ in chosen], dtype=np.float64), cut, False, n_actions)
         # One sort by (next action, score, recency), then the last k of each action's segment.
         order = np.lexsort((ids, scores, nxt))
         bounds = np.searchsorted(nxt[order], np.arange(n_actions + 1)).tolist()
-        per_ids, per_scores = [], []
+        segments, cut = [], [0]
         for a in range(n_actions):
             lo, hi = bounds[a], bounds[a + 1]
-            seg = order[max(lo, hi - k) : hi]
-            per_ids.append(ids[seg])
-            per_scores.append(scores[seg])
-        return Neighbourhood(tuple(per_ids), tuple(per_scores), False)
+            segments.append(order[max(lo, hi - k) : hi])
+            cut.append(cut[-1] + segments[-1].shape[0])
+        seg = np.concatenate(segments)
+        return Neighbourhood.from_flat(ids[seg], scores[seg], cut, False, n_actions)
 
 
 _PYTHON_BELOW = 24

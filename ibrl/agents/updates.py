@@ -94,10 +94,9 @@ class WNNMUpdate(UpdateRuleBase):
         return self.alpha
 
     def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
-        ids = previous.ids[action]
+        ids, d = previous.members(action)
         if ids.shape[0] == 0:
             return
-        d = previous.scores[action]
         coef = self.spreading_coefficient(d)
         target = reward if terminal else reward + self.gamma * max(q_now.tolist())
         if _kernels.ENABLED:
@@ -127,7 +126,7 @@ class NSMUpdate(UpdateRuleBase):
         _check_gamma(self.gamma)
 
     def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
-        ids = previous.ids[action]
+        ids = previous.members(action)[0]
         if ids.shape[0] == 0:
             return
         # Every target is read before any voter moves: voters i and i+1 can both vote for one

@@ -117,23 +117,103 @@ class Metric(Protocol):
         ...
 
 
-@dataclass(frozen=True)
 class Neighbourhood:
     """The neighbours of one instance, per action.
 
     ``ids[a]`` are chain time ids (int64) of the neighbours that vote on
     action ``a`` and ``scores[a]`` their similarity scores (float64, > 0).
-    With a global pool every action shares the same arrays.
+    With a global pool (``pooled``) every action shares the same arrays.
+
+    Built as ``Neighbourhood(ids, scores, pooled)`` from the per-action
+    tuples, or by :meth:`from_flat` from one flat array per field (what the
+    compiled top-K path returns), in which case the tuples are made only
+    when ``ids`` or ``scores`` is read: the hot path reads :meth:`members`
+    and :meth:`flat`, which slice nothing they do not need.  Read only.
     """
 
-    ids: tuple[np.ndarray, ...]
-    scores: tuple[np.ndarray, ...]
-    pooled: bool
+    __slots__ = ("pooled", "_ids", "_scores", "_flat")
+
+    def __init__(self, ids: tuple[np.ndarray, ...], scores: tuple[np.ndarray, ...], pooled: bool):
+        self._ids = tuple(ids)
+        self._scores = tuple(scores)
+        self.pooled = pooled
+        self._flat = None
+
+    @classmethod
+    def from_flat(cls, ids: np.ndarray, scores: np.ndarray, bounds, pooled: bool, n_actions: int) -> Neighbourhood:
+        """Action ``a``'s neighbours are ``ids[bounds[a]:bounds[a + 1]]`` (``pooled``: all of ``ids``, for every action).
+
+        ``bounds``: ``n_actions + 1`` non-decreasing ints from 0 (``pooled``: ``[0, len(ids)]``), kept as a tuple.
+        """
+        nb = cls.__new__(cls)
+        nb._ids = nb._scores = None
+        nb.pooled = pooled
+        nb._flat = (ids, scores, tuple(bounds), n_actions)
+        return nb
+
+    def _tuples(self) -> None:
+        ids, scores, bounds, n_actions = self._flat
+        if self.pooled:
+            self._ids, self._scores = (ids,) * n_actions, (scores,) * n_actions
+        else:
+            self._ids = tuple([ids[lo:hi] for lo, hi in zip(bounds, bounds[1:])])
+            self._scores = tuple([scores[lo:hi] for lo, hi in zip(bounds, bounds[1:])])
+
+    @property
+    def ids(self) -> tuple[np.ndarray, ...]:
+        """Per action, the neighbours' time ids (int64)."""
+        if self._ids is None:
+            self._tuples()
+        return self._ids
+
+    @property
+    def scores(self) -> tuple[np.ndarray, ...]:
+        """Per action, the neighbours' scores (float64, > 0), aligned with :attr:`ids`."""
+        if self._scores is None:
+            self._tuples()
+        return self._scores
+
+    def members(self, action: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(ids[action], scores[action])`` without building the per-action tuples."""
+        flat = self._flat
+        if flat is None:
+            return self._ids[action], self._scores[action]
+        if self.pooled:
+            return flat[0], flat[1]
+        lo, hi = flat[2][action], flat[2][action + 1]
+        return flat[0][lo:hi], flat[1][lo:hi]
+
+    def flat(self) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+        """``(ids, scores, bounds)``: every action's neighbours in one array, action ``a``'s at ``bounds[a]:bounds[a + 1]``.
+
+        Free for a per-action neighbourhood built by :meth:`from_flat`;
+        otherwise (and for a pooled one, whose arrays then appear once per
+        action) the arrays are concatenated.
+        """
+        flat = self._flat
+        if flat is not None and not self.pooled:
+            return flat[0], flat[1], flat[2]
+        ids, scores = self.ids, self.scores
+        bounds = [0]
+        for a_ids in ids:
+            bounds.append(bounds[-1] + a_ids.shape[0])
+        if not ids:
+            return np.empty(0, np.int64), np.empty(0), tuple(bounds)
+        return np.concatenate(ids), np.concatenate(scores), tuple(bounds)
 
     @property
     def n_actions(self) -> int:
         """Number of actions (``len(ids)``), the chain's ``n_actions``."""
-        return len(self.ids)
+        return len(self.ids) if self._flat is None else self._flat[3]
+
+    def __getstate__(self) -> dict:
+        return {"ids": self.ids, "scores": self.scores, "pooled": self.pooled}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["ids"], state["scores"], state["pooled"])
+
+    def __repr__(self) -> str:
+        return f"Neighbourhood(ids={self.ids!r}, scores={self.scores!r}, pooled={self.pooled!r})"
 
 
 @runtime_checkable

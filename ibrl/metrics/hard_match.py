@@ -235,6 +235,44 @@ class HardMatchMetric(HistoryMetric):
         no result.  Incremental when called after every append (the index
         catches up lazily).
         """
+        state = self.__dict__.get("_top_k_state")
+        if (state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end
+                or not self.include_current):
+            state = self._top_k_begin(chain, k, pool)
+            if state is None:
+                return None
+        per_action = pool == "per_action"
+        if chain.capacity is not None:
+            return self._top_k_evicting(chain, state, k, per_action, state["weight"])
+        index, local, newest = state["index"], state["local"], chain.end - 1
+        if state["compiled"]:
+            # the usual step: one new instance, added and queried in one kernel call
+            symbol = previous_pool = -1
+            if state["t"] < newest:
+                if state["t"] < newest - 1:
+                    self._top_k_catch_up(chain, state, per_action, newest - 1)
+                symbol, previous_pool = self._top_k_symbol(chain, state, newest, per_action)
+            episode_length = newest - state["episode_start"] + 1
+            if local is None:
+                ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"],
+                                                               state["weight"])
+            else:
+                ids, scores, cut = index.step_local(symbol, previous_pool, episode_length, chain.features_buf, *local)
+            if not per_action:
+                n = cut[1]
+                return Neighbourhood.from_flat(ids[:n], scores[:n], cut, True, chain.n_actions)
+            return Neighbourhood.from_flat(ids, scores, cut, False, chain.n_actions)
+        if state["t"] < newest:
+            self._top_k_catch_up(chain, state, per_action, newest)
+        episode_length = newest - state["episode_start"] + 1
+        if local is None:
+            held = index.query(episode_length, state["level_scores"], state["weight"])
+        else:
+            held = index.query_local(episode_length, _run_scorer(chain, *local), float(local[1][-1]))
+        return _neighbourhood(held, k, per_action, chain.n_actions)
+
+    def _top_k_begin(self, chain, k: int, pool: str) -> dict | None:
+        """The top-K state for ``(chain, k, pool)``, built now (from the whole chain), or None to decline (see :meth:`top_k`)."""
         per_action = pool == "per_action"
         if not self.include_current or len(chain) == 0 or (chain.n_actions if per_action else 1) * (k + 1) > 512:
             return None
@@ -249,50 +287,18 @@ class HardMatchMetric(HistoryMetric):
                 return None
         elif not w > 0:
             return None
-        state = self.__dict__.get("_top_k_state")
-        if state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end:
-            after = self.top_k_after_candidates
-            if after is None:
-                after = 512.0 if local is None or self._top_k_compiled() else math.inf
-            if after > 0 and self.__dict__.get("_top_k_chosen") != (k, pool) and not self._aliased_enough(chain, after):
-                return None
-            self._top_k_chosen = (k, pool)  # plain data: after a restore, rebuild without waiting again
-            state = self._top_k_state = self._start_top_k(chain, k, pool)
-            for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
-                # the dense path's state, rebuilt (from chain.start) if ever asked for again
-                self.__dict__.pop(name, None)
-        if chain.capacity is not None:
-            return self._top_k_evicting(chain, state, k, per_action, w)
-        index = state["index"]
-        n_actions = chain.n_actions
-        if state["compiled"]:
-            # the usual step: one new instance, added and queried in one kernel call
-            symbol = previous_pool = -1
-            if state["t"] < chain.newest - 1:
-                self._top_k_catch_up(chain, state, per_action, chain.newest - 1)
-            if state["t"] < chain.newest:
-                symbol, previous_pool = self._top_k_symbol(chain, state, chain.newest, per_action)
-            episode_length = chain.newest - state["episode_start"] + 1
-            if local is None:
-                ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"], w)
-            else:
-                ids, scores, cut = index.step_local(symbol, previous_pool, episode_length, chain.features_buf, *local)
-            if not per_action:
-                ids, scores = ids[: cut[1]], scores[: cut[1]]
-                return Neighbourhood((ids,) * n_actions, (scores,) * n_actions, True)
-            per_ids, per_scores = [], []
-            for a in range(n_actions):
-                per_ids.append(ids[cut[a] : cut[a + 1]])
-                per_scores.append(scores[cut[a] : cut[a + 1]])
-            return Neighbourhood(tuple(per_ids), tuple(per_scores), False)
-        if state["t"] < chain.newest:
-            self._top_k_catch_up(chain, state, per_action, chain.newest)
-        episode_length = chain.newest - state["episode_start"] + 1
-        if local is None:
-            held = index.query(episode_length, state["level_scores"], w)
-        else:
-            held = index.query_local(episode_length, _run_scorer(chain, *local), float(local[1][-1]))
-        return _neighbourhood(held, k, per_action, n_actions)
+        after = self.top_k_after_candidates
+        if after is None:
+            after = 512.0 if local is None or self._top_k_compiled() else math.inf
+        if after > 0 and self.__dict__.get("_top_k_chosen") != (k, pool) and not self._aliased_enough(chain, after):
+            return None
+        self._top_k_chosen = (k, pool)  # plain data: after a restore, rebuild without waiting again
+        state = self._top_k_state = self._start_top_k(chain, k, pool)
+        state["weight"], state["local"] = w, local
+        for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
+            # the dense path's state, rebuilt (from chain.start) if ever asked for again
+            self.__dict__.pop(name, None)
+        return state
 
     def _top_k_symbol(self, chain, state: dict, u: int, per_action: bool) -> tuple[int, int]:
         """``(symbol of instance u, pool of instance u - 1)``; notes an episode start and that ``u`` is seen."""
