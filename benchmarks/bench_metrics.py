@@ -104,21 +104,38 @@ def _fill(agent, stream, upto, dense: bool, top_k: bool):
 
 
 def _time_steps(agent, stream, n, measure, use_top_k):
-    """µs of process time per agent step over ``measure`` steps from a copy of ``agent``; also positions touched."""
+    """µs of process time per agent step over ``measure`` steps from a copy of ``agent``; also positions touched.
+
+    The steps' inputs are made into Python values first, so the timed loop is
+    the agent's ``step`` calls only; the positions touched are counted on a
+    second copy, untimed (reading the counter costs a few calls per step).
+    """
     actions, feats, rewards = stream
-    probe = copy.deepcopy(agent)
-    probe.use_top_k = use_top_k
-    probe.learning, probe.greedy, probe._proposed = True, False, 0
-    touched = 0
-    count = getattr(probe.metric, "top_k_touched", lambda: 0)
+    steps = [(_raw(feats[t]), float(rewards[t]), int(actions[t])) for t in range(n, n + measure)]
+
+    def probe_of():
+        probe = copy.deepcopy(agent)
+        probe.use_top_k = use_top_k
+        probe.learning, probe.greedy, probe._proposed = True, False, 0
+        return probe
+
+    probe = probe_of()
     t0 = time.process_time()
-    for t in range(n, n + measure):
-        if actions[t] < 0:
-            probe.begin_episode(_raw(feats[t]))
+    for obs, reward, action in steps:
+        if action < 0:
+            probe.begin_episode(obs)
         else:
-            probe.step(_raw(feats[t]), float(rewards[t]), False, False, executed_action=int(actions[t]))
-        touched += count()
+            probe.step(obs, reward, False, False, executed_action=action)
     us = (time.process_time() - t0) / measure * 1e6
+    counted = probe_of()
+    count = getattr(counted.metric, "top_k_touched", lambda: 0)
+    touched = 0
+    for obs, reward, action in steps:
+        if action < 0:
+            counted.begin_episode(obs)
+        else:
+            counted.step(obs, reward, False, False, executed_action=action)
+        touched += count()
     return us, touched / measure, probe
 
 

@@ -8,7 +8,6 @@ them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -346,17 +345,29 @@ class UpdateRule(Protocol):
         ...
 
 
-@dataclass(frozen=True)
 class PolicyContext:
     """What an instance-based agent knows about the newest instance, for a policy.
 
     ``chain`` is the agent's chain (read only) and ``neighbourhood`` the
     neighbours found for its newest instance (the ones ``q`` was estimated
-    from).  Policies that only look at ``q`` ignore it.
+    from).  Policies that only look at ``q`` ignore it.  (A slotted class,
+    not a dataclass: one is made every step.)
     """
 
-    chain: InstanceChain
-    neighbourhood: Neighbourhood
+    __slots__ = ("chain", "neighbourhood")
+
+    def __init__(self, chain: InstanceChain, neighbourhood: Neighbourhood):
+        self.chain = chain
+        self.neighbourhood = neighbourhood
+
+    def __getstate__(self) -> dict:
+        return {"chain": self.chain, "neighbourhood": self.neighbourhood}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["chain"], state["neighbourhood"])
+
+    def __repr__(self) -> str:
+        return f"PolicyContext(chain={self.chain!r}, neighbourhood={self.neighbourhood!r})"
 
 
 @runtime_checkable

@@ -41,9 +41,14 @@ _jit = jit
 # Kernels never allocate the index's arrays (returning new arrays to Python costs more than the
 # work of a step): :func:`_room` checks, read-only, that one add fits, and the caller grows first.
 @_jit
-def _room(st, ed, root, caches, meta, symbol, cache, block_size):
+def _room(st, ed, root, caches, pools, meta, symbol, cache, block_size):
     """0 if :func:`_add` with ``symbol`` fits in the arrays as they are (an upper bound of what it
-    writes), else the array to grow first: 1 ``st``, 2 ``ed``, 3 ``caches``."""
+    writes), else the array to grow first: 1 ``st``, 2 ``ed``, 3 ``caches``, 4 ``root`` (too few
+    symbols), 5 ``pools`` (too few positions)."""
+    if symbol >= root.shape[0]:
+        return 4
+    if meta[M_SIZE] >= pools.shape[0]:
+        return 5
     if meta[M_STATES] + 2 > st.shape[0]:
         return 1
     edges = 0
@@ -239,7 +244,7 @@ def _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, block_
 
     Returns 0, or (having changed nothing) the array that lacks room (see :func:`_room`).
     """
-    short = _room(st, ed, root, caches, meta, symbol, cache, block_size)
+    short = _room(st, ed, root, caches, pools, meta, symbol, cache, block_size)
     if short:
         return short
     size = meta[M_SIZE]

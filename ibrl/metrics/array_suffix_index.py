@@ -53,31 +53,28 @@ class ArraySuffixIndex:
         """Positions the last query looked at."""
         return int(self.meta[M_TOUCHED])
 
-    def _prepare(self, symbol: int) -> None:
-        """Room in the arrays the Python side grows (the root column, the pools)."""
-        if symbol >= self.root.shape[0]:
-            grown = np.full(max(symbol + 1, 2 * self.root.shape[0]), -1, dtype=np.int32)
-            grown[: self.root.shape[0]] = self.root
-            self.root = grown
-        if self.meta[M_SIZE] >= self.pools.shape[0]:
-            self.pools = _grown(self.pools, self.pools.shape[0] + 1)
-
     def add(self, symbol: int, previous_pool: int) -> None:
         """Append the next position with ``symbol`` (int >= 0); the previous one votes in ``previous_pool`` (-1: none)."""
-        self._prepare(symbol)
         while short := _add(self.st, self.ed, self.root, self.caches, self.pools, self.meta, symbol, previous_pool,
                             self.cache, self.block_size):
-            self._make_room(short)
+            self._make_room(short, symbol)
 
-    def _make_room(self, short: int) -> None:
-        """Grow the array :func:`_room` named (1 ``st``, 2 ``ed``, 3 ``caches``) by an eighth."""
+    def _make_room(self, short: int, symbol: int) -> None:
+        """Grow the array :func:`_room` named (1 ``st``, 2 ``ed``, 3 ``caches`` by an eighth; 4 ``root`` to hold
+        ``symbol``; 5 ``pools``)."""
         meta = self.meta
         if short == 1:
             self.st = _grown(self.st, int(meta[M_STATES]) + 2)
         elif short == 2:
             self.ed = _grown(self.ed, int(meta[M_EDGES]) + 64)  # again if one add needs more
-        else:
+        elif short == 3:
             self.caches = _grown(self.caches, int(meta[M_CACHES]) + 64 * self.block_size)
+        elif short == 4:
+            grown = np.full(max(symbol + 1, 2 * self.root.shape[0]), -1, dtype=np.int32)
+            grown[: self.root.shape[0]] = self.root
+            self.root = grown
+        else:
+            self.pools = _grown(self.pools, self.pools.shape[0] + 1)
 
     def step(self, symbol: int, previous_pool: int, episode_length: int, levels: np.ndarray, weight: float):
         """Append ``symbol`` (-1: nothing new), then ``(ids, scores, bounds, levels)`` for the newest position.
@@ -89,14 +86,12 @@ class ArraySuffixIndex:
         global pool's are ``ids[:bounds[1]]`` (see :func:`_order`).
         ``bounds`` is a list.
         """
-        if symbol >= 0:
-            self._prepare(symbol)
         total = self.n_pools * self.cache
         ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
         r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
                   symbol, previous_pool, episode_length)
         while r < -1:
-            self._make_room(-1 - r)
+            self._make_room(-1 - r, symbol)
             r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
                       symbol, previous_pool, episode_length)
         if r >= 0:
@@ -106,13 +101,11 @@ class ArraySuffixIndex:
 
     def step_local(self, symbol: int, previous_pool: int, episode_length: int, features, local, table):
         """:meth:`step` with WNNM's varying weights: ``(ids, scores, bounds)`` (``features`` indexed by time id)."""
-        if symbol >= 0:
-            self._prepare(symbol)
         total = self.n_pools * self.cache
         ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
         while (r := _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s,
                                 ids, vals, symbol, previous_pool, episode_length, features, local, table)) < -1:
-            self._make_room(-1 - r)
+            self._make_room(-1 - r, symbol)
         return ids, vals, self.sc[R_BOUNDS, : self.n_pools + 1].tolist()
 
     # the primitives the evicting path (HardMatchMetric with a capacity) builds on, as SuffixIndex's

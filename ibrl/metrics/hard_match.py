@@ -82,6 +82,10 @@ class HardMatchMetric(HistoryMetric):
 
     def __setstate__(self, state: dict) -> None:
         state = dict(state)
+        top = state.get("_top_k_state")
+        if top is not None and "weight" not in top:
+            # written before the state kept its weights: rebuilt from the chain at the next top_k (same answers)
+            del state["_top_k_state"]
         packed = state.get("_index")
         if packed is not None:
             counts = packed["counts"].astype(np.int64)
@@ -251,7 +255,18 @@ class HardMatchMetric(HistoryMetric):
             if state["t"] < newest:
                 if state["t"] < newest - 1:
                     self._top_k_catch_up(chain, state, per_action, newest - 1)
-                symbol, previous_pool = self._top_k_symbol(chain, state, newest, per_action)
+                # _top_k_symbol(chain, state, newest, per_action), inlined: this runs every agent step
+                slot = newest if chain.capacity is None else newest % chain.capacity
+                action = int(chain.actions_buf[slot])
+                if action == -1:
+                    state["episode_start"] = newest
+                key = self.key(chain, slot)
+                symbols = state["symbols"]
+                symbol = symbols.get(key)
+                if symbol is None:
+                    symbol = symbols[key] = len(symbols)
+                state["t"] = newest
+                previous_pool = action if per_action else 0
             episode_length = newest - state["episode_start"] + 1
             if local is None:
                 ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"],
@@ -260,7 +275,9 @@ class HardMatchMetric(HistoryMetric):
                 ids, scores, cut = index.step_local(symbol, previous_pool, episode_length, chain.features_buf, *local)
             if not per_action:
                 n = cut[1]
-                return Neighbourhood.from_flat(ids[:n], scores[:n], cut, True, chain.n_actions)
+                if n < ids.shape[0]:
+                    ids, scores = ids[:n], scores[:n]
+                return Neighbourhood.from_flat(ids, scores, cut, True, chain.n_actions)
             return Neighbourhood.from_flat(ids, scores, cut, False, chain.n_actions)
         if state["t"] < newest:
             self._top_k_catch_up(chain, state, per_action, newest)
