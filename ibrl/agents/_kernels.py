@@ -51,9 +51,33 @@ def nsm_update(q, rewards, terminal, ids, capacity, action, beta, gamma):
 
 
 @jit
-def wnnm_update(q, ids, d, capacity, action, target, coef):
-    """Eq. 2 on the neighbours ``ids`` (distinct) for ``action``: ``q += (target - q) * (d * coef)``."""
-    for j in range(ids.shape[0]):
+def wnnm_update(q, ids, d, capacity, action, q_now, reward, terminal, alpha, gamma, by_sum):
+    """Eq. 2 on the neighbours ``ids`` (distinct) for ``action``: ``q += (target - q) * (d * coef)``.
+
+    ``target = reward`` (terminal) or ``reward + gamma * max(q_now)``; ``coef = alpha / sum(d)`` (``by_sum``,
+    summed in order) or ``alpha / max(d)``.
+    """
+    n = ids.shape[0]
+    if by_sum:
+        total = 0.0
+        for j in range(n):
+            total += d[j]
+        coef = alpha / total
+    else:
+        top = d[0]
+        for j in range(1, n):
+            if d[j] > top:
+                top = d[j]
+        coef = alpha / top
+    if terminal:
+        target = reward
+    else:
+        best = q_now[0]
+        for b in range(1, q_now.shape[0]):
+            if q_now[b] > best:
+                best = q_now[b]
+        target = reward + gamma * best
+    for j in range(n):
         s = ids[j] % capacity if capacity else ids[j]
         current = q[s, action]
         q[s, action] = current + (target - current) * (d[j] * coef)

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from ibrl.agents.policies import _SeededPolicy
+from ibrl.agents.policies import _SeededPolicy, draw_below
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import PolicyContext
 
@@ -94,7 +94,7 @@ class NoveltyBonus(_SeededPolicy):
         if greedy:
             return self.greedy_action(q)
         if self.epsilon and self.rng.random() < self.epsilon:
-            return int(self.rng.integers(q.shape[0]))
+            return draw_below(self.rng, q.shape[0])
         if context is None:
             raise ConfigError("novelty policy: select needs the agent's context (chain and neighbourhood); "
                               "use it with an InstanceAgent (agent=wnnm, nsm, kernel or instance)")

@@ -10,6 +10,33 @@ from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 
 
+def draw_below(rng: np.random.Generator, n: int) -> int:
+    """``int(rng.integers(n))``: the same value, leaving ``rng`` in the same state, at about a third of the cost.
+
+    For bounds below ``2**32`` numpy's ``Generator.integers`` applies
+    Lemire's rejection method to the bit generator's 32-bit outputs; this
+    calls that same ``next_uint32`` through the bit generator's ctypes
+    interface and applies the same rule, without ``integers``' array
+    handling (which costs more than the draw; a policy draws on every tie).
+    ``tests/test_policies.py`` checks it against ``integers`` on every bit
+    generator numpy ships, interleaved with other draws.  ``n`` >= 1.
+    """
+    if n == 1:
+        return 0  # integers(1) draws nothing
+    if n > 0xFFFFFFFF:
+        return int(rng.integers(n))
+    source = rng.bit_generator.ctypes
+    draw, state = source.next_uint32, source.state_address
+    m = draw(state) * n
+    leftover = m & 0xFFFFFFFF
+    if leftover < n:
+        threshold = (0xFFFFFFFF - (n - 1)) % n
+        while leftover < threshold:
+            m = draw(state) * n
+            leftover = m & 0xFFFFFFFF
+    return m >> 32
+
+
 class _SeededPolicy(Params):
     def seed(self, seed: int | None) -> None:
         """Reset the generator (``None``: fresh entropy)."""
@@ -37,9 +64,9 @@ class _SeededPolicy(Params):
         if tied == 1:
             return values.index(top)
         if tied == len(values):  # all tied (e.g. a fresh memory): the same draw as from the list of all actions
-            return int(self.rng.integers(tied))
+            return draw_below(self.rng, tied)
         best = [a for a, v in enumerate(values) if v == top]
-        return best[int(self.rng.integers(len(best)))]
+        return best[draw_below(self.rng, len(best))]
 
 
 class EpsilonGreedy(_SeededPolicy):
@@ -57,7 +84,7 @@ class EpsilonGreedy(_SeededPolicy):
         if not greedy and self.epsilon:
             rng = self.rng
             if rng.random() < self.epsilon:
-                return int(rng.integers(q.shape[0]))
+                return draw_below(rng, q.shape[0])
         return self.greedy_action(q)
 
 

@@ -81,7 +81,7 @@ class WNNMUpdate(UpdateRuleBase):
         if self.weights == "max":
             return self.alpha / max(listed)
         if self.weights == "sum":
-            return self.alpha / sum(listed)
+            return self.alpha / _kernels.sequential_sum(listed)  # the kernel's order
         top = max(listed)
         if self.alpha * top > 1.0 and not getattr(self, "_warned", False):
             self._warned = True
@@ -97,11 +97,12 @@ class WNNMUpdate(UpdateRuleBase):
         ids, d = previous.members(action)
         if ids.shape[0] == 0:
             return
+        if _kernels.ENABLED and self.weights != "raw" and type(q_now) is np.ndarray:  # ("raw" may warn: below)
+            _kernels.wnnm_update(chain.q_buf, ids, d, chain.capacity or 0, action, q_now, float(reward), bool(terminal),
+                                 float(self.alpha), float(self.gamma), self.weights == "sum")
+            return
         coef = self.spreading_coefficient(d)
         target = reward if terminal else reward + self.gamma * max(q_now.tolist())
-        if _kernels.ENABLED:
-            _kernels.wnnm_update(chain.q_buf, ids, d, chain.capacity or 0, action, target, coef)
-            return
         slots = chain.slot_of(ids)
         column = chain.q_buf[:, action]  # a view: 1-D gathers are much cheaper than 2-D fancy indexing
         current = column[slots]
