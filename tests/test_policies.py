@@ -1,9 +1,10 @@
-"""The policies' shortcut draw equals numpy's ``Generator.integers`` draw for draw, leaving the generator where it would.
+"""The policies' shortcut draws equal numpy's ``Generator.integers`` and ``random`` draw for draw, leaving the generator where they would.
 
 :func:`ibrl.agents.policies.draw_below` re-implements the bounded draw of
-``integers`` (Lemire's method on ``next_uint32``) to skip its array
-handling.  If numpy ever changes that algorithm these tests fail, instead
-of the policies silently drawing other actions than before.
+``integers`` (Lemire's method on ``next_uint32``) and ``draw_uniform``
+calls ``next_double`` directly, to skip numpy's array handling.  If numpy
+ever changes either, these tests fail, instead of the policies silently
+drawing other actions than before.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from ibrl.agents.exploration import NoveltyBonus
-from ibrl.agents.policies import EpsilonGreedy, draw_below
+from ibrl.agents.policies import EpsilonGreedy, draw_below, draw_uniform
 
 BIT_GENERATORS = [np.random.PCG64, np.random.PCG64DXSM, np.random.MT19937, np.random.Philox, np.random.SFC64]
 
@@ -29,7 +30,7 @@ def test_draw_below_is_integers_draw_for_draw(bit_generator, seed, bounds, inter
         # other draws in between: the 32-bit buffer some bit generators keep must be shared the same way
         other = interleave[i % len(interleave)]
         if other == "random":
-            assert reference.random() == shortcut.random()
+            assert reference.random() == draw_uniform(shortcut)
         elif other == "raw32":
             assert reference.integers(2**31) == shortcut.integers(2**31)
         elif other == "integers64":
@@ -77,8 +78,8 @@ def test_policies_draw_the_actions_integers_would(policy, monkeypatch):
         return [policy.select(q, False, context) for q in qs]
 
     fast = run()
-    slow_draw = lambda generator, n: int(generator.integers(n))  # noqa: E731
-    monkeypatch.setattr(policies, "draw_below", slow_draw)
-    monkeypatch.setattr(exploration, "draw_below", slow_draw)
+    for module in (policies, exploration):
+        monkeypatch.setattr(module, "draw_below", lambda generator, n: int(generator.integers(n)))
+        monkeypatch.setattr(module, "draw_uniform", lambda generator: generator.random())
     assert run() == fast
     assert len(set(fast)) == 4

@@ -10,29 +10,49 @@ from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 
 
+def _interface(rng: np.random.Generator):
+    """``(next_uint32, next_double, state)`` of ``rng``'s bit generator: its C functions, called directly.
+
+    Through the bit generator's cffi interface (cffi comes with pymunk, a
+    dependency), else its ctypes one (slower to call, the same functions).
+    """
+    bit_generator = rng.bit_generator
+    try:
+        c = bit_generator.cffi
+        return c.next_uint32, c.next_double, c.state
+    except ImportError:  # pragma: no cover - cffi is installed with pymunk
+        c = bit_generator.ctypes
+        return c.next_uint32, c.next_double, c.state_address
+
+
+def draw_uniform(rng: np.random.Generator) -> float:
+    """``rng.random()``: the same value and generator state (numpy's ``random()`` is the bit generator's ``next_double``)."""
+    _, next_double, state = _interface(rng)
+    return next_double(state)
+
+
 def draw_below(rng: np.random.Generator, n: int) -> int:
-    """``int(rng.integers(n))``: the same value, leaving ``rng`` in the same state, at about a third of the cost.
+    """``int(rng.integers(n))``: the same value, leaving ``rng`` in the same state, at a fraction of the cost.
 
     For bounds below ``2**32`` numpy's ``Generator.integers`` applies
     Lemire's rejection method to the bit generator's 32-bit outputs; this
-    calls that same ``next_uint32`` through the bit generator's ctypes
-    interface and applies the same rule, without ``integers``' array
-    handling (which costs more than the draw; a policy draws on every tie).
-    ``tests/test_policies.py`` checks it against ``integers`` on every bit
-    generator numpy ships, interleaved with other draws.  ``n`` >= 1.
+    calls that same ``next_uint32`` and applies the same rule, without
+    ``integers``' array handling (which costs more than the draw; a policy
+    draws on every tie).  ``tests/test_policies.py`` checks it (and
+    :func:`draw_uniform`) against numpy on every bit generator numpy
+    ships, interleaved with other draws.  ``n`` >= 1.
     """
     if n == 1:
         return 0  # integers(1) draws nothing
     if n > 0xFFFFFFFF:
         return int(rng.integers(n))
-    source = rng.bit_generator.ctypes
-    draw, state = source.next_uint32, source.state_address
-    m = draw(state) * n
+    next_uint32, _, state = _interface(rng)
+    m = next_uint32(state) * n
     leftover = m & 0xFFFFFFFF
     if leftover < n:
         threshold = (0xFFFFFFFF - (n - 1)) % n
         while leftover < threshold:
-            m = draw(state) * n
+            m = next_uint32(state) * n
             leftover = m & 0xFFFFFFFF
     return m >> 32
 
@@ -83,7 +103,7 @@ class EpsilonGreedy(_SeededPolicy):
         """ε-greedy on ``q``; ``context`` is not used."""
         if not greedy and self.epsilon:
             rng = self.rng
-            if rng.random() < self.epsilon:
+            if draw_uniform(rng) < self.epsilon:
                 return draw_below(rng, q.shape[0])
         return self.greedy_action(q)
 
