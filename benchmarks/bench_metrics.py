@@ -103,12 +103,17 @@ def _fill(agent, stream, upto, dense: bool, top_k: bool):
             metric.sparse_scores(chain)
 
 
+REPEATS = 3
+
+
 def _time_steps(agent, stream, n, measure, use_top_k):
     """µs of process time per agent step over ``measure`` steps from a copy of ``agent``; also positions touched.
 
     The steps' inputs are made into Python values first, so the timed loop is
-    the agent's ``step`` calls only; the positions touched are counted on a
-    second copy, untimed (reading the counter costs a few calls per step).
+    the agent's ``step`` calls only; the median of :data:`REPEATS` runs, each
+    on a fresh copy (one run varies by a few µs with the copy's memory
+    layout); the positions touched are counted on another copy, untimed
+    (reading the counter costs a few calls per step).
     """
     actions, feats, rewards = stream
     steps = [(_raw(feats[t]), float(rewards[t]), int(actions[t])) for t in range(n, n + measure)]
@@ -119,14 +124,17 @@ def _time_steps(agent, stream, n, measure, use_top_k):
         probe.learning, probe.greedy, probe._proposed = True, False, 0
         return probe
 
-    probe = probe_of()
-    t0 = time.process_time()
-    for obs, reward, action in steps:
-        if action < 0:
-            probe.begin_episode(obs)
-        else:
-            probe.step(obs, reward, False, False, executed_action=action)
-    us = (time.process_time() - t0) / measure * 1e6
+    timings = []
+    for _ in range(REPEATS):
+        probe = probe_of()
+        t0 = time.process_time()
+        for obs, reward, action in steps:
+            if action < 0:
+                probe.begin_episode(obs)
+            else:
+                probe.step(obs, reward, False, False, executed_action=action)
+        timings.append((time.process_time() - t0) / measure * 1e6)
+    us = sorted(timings)[len(timings) // 2]
     counted = probe_of()
     count = getattr(counted.metric, "top_k_touched", lambda: 0)
     touched = 0

@@ -105,6 +105,7 @@ class Encoder:
         else:
             self.dtype = np.dtype(np.float64)
         self._fast = None
+        self._codes: dict[int, np.ndarray] = {}  # Discrete spaces: the encoded array of each code seen
         if len(self._parts) == 1 and self.discrete and len(self._parts[0][1].shape) <= 1:
             part = self._parts[0][1]
             shape = () if part.kind == "discrete" else part.shape
@@ -120,6 +121,15 @@ class Encoder:
             bad = [i for i in self.global_features if not 0 <= i < self.n_features]
             if bad:
                 raise ObservationError(f"global feature indices {bad} are outside the {self.n_features} features of {space}")
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_codes", None)  # a cache, remade as codes are seen
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._codes = {}
 
     def _collect(self, space: Any, where: str) -> None:
         kind = type(space).__name__
@@ -195,7 +205,12 @@ class Encoder:
             # numpy calls on a 10-element array.
             shape, lows, ends, offset = fast
             if type(obs) is int and not shape and lows[0] <= obs < ends[0]:  # a Discrete space's own int
-                return np.array((obs - lows[0],), dtype=self.dtype)
+                # one read-only array per code, made once: the chain copies it, and a caller cannot change it
+                features = self._codes.get(obs)
+                if features is None:
+                    features = self._codes[obs] = np.array((obs - lows[0],), dtype=self.dtype)
+                    features.flags.writeable = False
+                return features
             arr = obs if type(obs) is np.ndarray else np.asarray(obs)
             if arr.shape == shape and arr.dtype.kind in "iu":
                 codes = arr.reshape(-1).tolist()

@@ -42,6 +42,7 @@ class ArraySuffixIndex:
         self.meta[M_POOLS], self.meta[M_CACHE], self.meta[M_BLOCK] = n_pools, cache, self.block_size
         self.meta[M_K], self.meta[M_PER_ACTION] = k, int(per_action)
         self.sc = np.zeros((6, max(n_pools * cache, n_pools + 1)), dtype=np.int64)
+        self.out_size = n_pools * k  # an answer holds at most k per pool (a global pool: k of its k + 1 held)
         self.out_s = np.zeros((n_pools, cache), dtype=np.float64)
 
     @property
@@ -86,8 +87,7 @@ class ArraySuffixIndex:
         global pool's are ``ids[:bounds[1]]`` (see :func:`_order`).
         ``bounds`` is a list.
         """
-        total = self.n_pools * self.cache
-        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        ids, vals = np.empty(self.out_size, dtype=np.int64), np.empty(self.out_size, dtype=np.float64)
         r = _step(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, levels, ids, vals,
                   symbol, previous_pool, episode_length)
         while r < -1:
@@ -101,8 +101,7 @@ class ArraySuffixIndex:
 
     def step_local(self, symbol: int, previous_pool: int, episode_length: int, features, local, table):
         """:meth:`step` with WNNM's varying weights: ``(ids, scores, bounds)`` (``features`` indexed by time id)."""
-        total = self.n_pools * self.cache
-        ids, vals = np.empty(total, dtype=np.int64), np.empty(total, dtype=np.float64)
+        ids, vals = np.empty(self.out_size, dtype=np.int64), np.empty(self.out_size, dtype=np.float64)
         while (r := _step_local(self.st, self.ed, self.root, self.caches, self.pools, self.meta, self.sc, self.out_s,
                                 ids, vals, symbol, previous_pool, episode_length, features, local, table)) < -1:
             self._make_room(-1 - r, symbol)
