@@ -28,7 +28,9 @@ class _MeanEstimator(Params):
             rows = chain.q_buf.take(ids if chain.capacity is None else chain.slot_of(ids), axis=0)  # q_buf[slots], faster
             if not self.weighted:
                 return rows.mean(axis=0)
-            return (w @ rows) * (1.0 / sum(w.tolist()))
+            # w.dot(rows): the same cblas_dgemv call as w @ rows (numpy's dot and matmul both pass a
+            # C-contiguous (K, A) matrix as RowMajor/Trans), with less dispatch around it
+            return w.dot(rows) * (1.0 / sum(w.tolist()))
         if not self.weighted and _kernels.ENABLED:
             ids, _, bounds = neighbourhood.flat()
             return _kernels.uniform_means(chain.q_buf, ids, bounds, chain.capacity or 0, float(self.fallback))
