@@ -72,3 +72,28 @@ def test_fuzz_multidiscrete_in_space_round_trips_and_out_of_space_raises(nvec, d
     else:
         with pytest.raises(ObservationError):
             enc.encode(obs)
+
+
+@pytest.mark.parametrize("start", [0, -3, 5])
+def test_a_discrete_code_is_one_shared_read_only_array(start, tmp_path):
+    """The Discrete fast path hands out one cached array per code: equal to the general path's, and not writable."""
+    import copy
+
+    from ibrl.core.persistence import load_state, save_state
+
+    space = gym.spaces.Discrete(6, start=start)
+    encoder = make_encoder(space)
+    for obs in range(start, start + 6):
+        features = encoder.encode(obs)
+        general = encoder.encode(np.int64(obs))  # a numpy int takes the general path
+        assert features.dtype == general.dtype and features.tolist() == general.tolist() == [obs - start]
+        assert encoder.encode(obs) is features
+        with pytest.raises(ValueError):
+            features[0] = 1
+    with pytest.raises(ObservationError):
+        encoder.encode(start + 6)
+    # the cache is not state: a copy and a state file start without it and encode the same
+    save_state(tmp_path / "enc.state", encoder, kind="test", root="encoder")
+    for back in (copy.deepcopy(encoder), load_state(tmp_path / "enc.state", kind="test")[0]):
+        assert back._codes == {}
+        assert back.encode(start + 2).tolist() == [2]
