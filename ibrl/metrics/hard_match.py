@@ -255,18 +255,7 @@ class HardMatchMetric(HistoryMetric):
             if state["t"] < newest:
                 if state["t"] < newest - 1:
                     self._top_k_catch_up(chain, state, per_action, newest - 1)
-                # _top_k_symbol(chain, state, newest, per_action), inlined: this runs every agent step
-                slot = newest if chain.capacity is None else newest % chain.capacity
-                action = int(chain.actions_buf[slot])
-                if action == -1:
-                    state["episode_start"] = newest
-                key = self.key(chain, slot)
-                symbols = state["symbols"]
-                symbol = symbols.get(key)
-                if symbol is None:
-                    symbol = symbols[key] = len(symbols)
-                state["t"] = newest
-                previous_pool = action if per_action else 0
+                symbol, previous_pool = self._top_k_symbol(chain, state, newest, per_action)
             episode_length = newest - state["episode_start"] + 1
             if local is None:
                 ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"],
