@@ -5,6 +5,13 @@
 k-d tree, the top-K suffix index, the agents' per-step arithmetic) is
 decorated with :func:`jit` and has a pure-numpy twin used when it is
 False; the two give the same results bit for bit, and the tests run both.
+
+For developers: numba caches compiled kernels next to their sources
+(``__pycache__/*.nbi``, ``*.nbc``) and notices a change to a kernel's own
+file only.  A kernel compiled into another module's (``_topk_query`` calls
+``_topk_kernels._add``) keeps the old code until that module's file
+changes too: after editing a kernel, touch the files that call it, or
+delete the ``*.nb*`` files.  Installs are unaffected (new files, new stamps).
 """
 
 from __future__ import annotations
