@@ -13,8 +13,9 @@ time of this process, so a shared machine's other jobs count less):
   stored instance, vectorised over them in numpy (one pass per history
   step, ``horizon`` 1 by default);
 * ``mfec``: one step of :class:`~ibrl.agents.MFECAgent`'s tables holding N
-  stored states *per action*: the ``k`` = 11 nearest neighbours of both
-  actions plus the mean of their values, plus one write (the amortised
+  stored states *per action*, with the agent's own defaults (``k`` = 21
+  nearest neighbours, raw observations): the neighbours of both actions
+  plus the mean of their values, plus one write (the amortised
   episode-end update), against a brute-force kNN: squared distances to
   every stored row in one numpy expression (``((keys - key) ** 2).sum(1)``;
   an ``einsum`` over the rows is about 1.7x faster on a 2-core x86 VM, so
@@ -35,12 +36,13 @@ compare rows of one run.
 from __future__ import annotations
 
 import argparse
+import inspect
 import time
 
 import gymnasium
 import numpy as np
 
-from ibrl.agents.mfec import ECTable
+from ibrl.agents.mfec import ECTable, MFECAgent
 from ibrl.core import InstanceChain
 from ibrl.core.encoders import make_encoder
 from ibrl.metrics import NSMMetric, RBFMetric
@@ -92,8 +94,15 @@ def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, str
     return fast, (time.process_time() - start) / ref_steps
 
 
-def bench_mfec(n, steps, ref_steps, space, stream, backend, k=11):
-    encoder = make_encoder(space, obs_scale="robust")
+def _mfec_defaults():
+    """``(k, obs_scale)``: what ``MFECAgent`` (and ``agent=mfec``) uses unless told otherwise."""
+    params = inspect.signature(MFECAgent.__init__).parameters
+    return params["k"].default, params["obs_scale"].default
+
+
+def bench_mfec(n, steps, ref_steps, space, stream, backend):
+    k, obs_scale = _mfec_defaults()
+    encoder = make_encoder(space, obs_scale=obs_scale)
     keys = np.stack([encoder.encode(obs) for _, obs in stream])
     rng = np.random.default_rng(1)
     tables = [ECTable(4, n + steps + 1, backend=backend) for _ in range(2)]

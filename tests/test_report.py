@@ -162,3 +162,20 @@ def test_aliasing_table_when_runs_carry_purity(tmp_path):
     fake_run(tmp_path / "plain", 0, "nsm", 0, 1.0)
     build_report(tmp_path / "plain", tmp_path / "out2")
     assert "Aliasing diagnostics" not in (tmp_path / "out2" / "report.md").read_text()
+
+
+def test_a_null_a_run_did_not_ask_for_is_left_out_of_its_label(tmp_path):
+    """A sweep binning wnnm beside the kernel agent: the kernel runs' resolved ``obs_bins: null`` is not a label part."""
+    for job, (agent, bins, seed) in enumerate([("wnnm", 4, 0), ("wnnm", 4, 1), ("kernel", None, 0), ("kernel", None, 1),
+                                               ("nsm", "null", 0)]):
+        d = tmp_path / str(job)
+        (d / ".hydra").mkdir(parents=True)
+        overrides = [f"agent={agent}", f"seed={seed}"] + ([f"agent.obs_bins={bins}"] if bins is not None else [])
+        (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+        resolved = None if bins in (None, "null") else bins
+        (d / "config.yaml").write_text(yaml.safe_dump({"env": {"id": "CartPole-v1"}, "seed": seed,
+                                                       "agent": {"_target_": agent, "obs_bins": resolved}}))
+        (d / "metrics.json").write_text(json.dumps({"eval_return_mean": 1.0 + job}))
+    summary = build_report(tmp_path, tmp_path / "out")
+    # asked for explicitly, a null stays in the label
+    assert summary["groups"] == {"agent=wnnm agent.obs_bins=4": 2, "agent=kernel": 2, "agent=nsm agent.obs_bins=null": 1}

@@ -20,8 +20,8 @@ group, one figure per environment.
 
 ``--group-by`` names config keys (dotted: ``env.id``, ``agent.k``); a run's
 value is its command-line override if it has one, else the resolved
-config's.  A key a run does not have (``agent.k`` of an ``nsm`` run) is
-left out of that group's label.  ``--section-by KEY`` (e.g. ``env.id``)
+config's.  A key a run does not have (``agent.k`` of an ``nsm`` run), or
+has as null without asking for it, is left out of that group's label.  ``--section-by KEY`` (e.g. ``env.id``)
 writes one table per value of ``KEY`` (its own heading, with that
 environment's learning curves under it) and adds ``KEY`` as the first
 column of ``report.csv``.
@@ -186,17 +186,25 @@ def group_runs(runs: list[Run], group_by: list[str] | None, ignore: tuple[str, .
             group_by = ["env.id", *group_by]  # never pool runs of different environments
     groups: dict[tuple, list[Run]] = {}
     for run in runs:
-        label = tuple((k, run.overrides.get(k, _lookup(run.config, k))) for k in group_by)
+        label = tuple((k, run.overrides[k] if k in run.overrides else _lookup(run.config, k, unset_as_missing=True))
+                      for k in group_by)
         groups.setdefault(label, []).append(run)
     return groups
 
 
-def _lookup(config: dict, dotted: str) -> str:
+def _lookup(config: dict, dotted: str, unset_as_missing: bool = False) -> str:
+    """``config``'s value at ``dotted`` as a string; MISSING if it has none (or, with ``unset_as_missing``, it is null).
+
+    A null the run did not ask for (``agent.obs_bins`` of a ``kernel`` run in a
+    sweep that bins ``wnnm``) says only that the key does not apply: labels leave it out.
+    """
     node: Any = config
     for part in dotted.split("."):
         if not isinstance(node, dict) or part not in node:
             return MISSING
         node = node[part]
+    if node is None and unset_as_missing:
+        return MISSING
     return str(node)
 
 
