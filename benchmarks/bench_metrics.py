@@ -118,32 +118,28 @@ def _time_steps(agent, stream, n, measure, use_top_k):
     actions, feats, rewards = stream
     steps = [(_raw(feats[t]), float(rewards[t]), int(actions[t])) for t in range(n, n + measure)]
 
-    def probe_of():
+    def play(count=None):
+        """Run the steps on a fresh copy; ``(copy, seconds, positions touched)`` (touched only with ``count``)."""
         probe = copy.deepcopy(agent)
         probe.use_top_k = use_top_k
         probe.learning, probe.greedy, probe._proposed = True, False, 0
-        return probe
-
-    timings = []
-    for _ in range(REPEATS):
-        probe = probe_of()
+        touched = 0
         t0 = time.process_time()
         for obs, reward, action in steps:
             if action < 0:
                 probe.begin_episode(obs)
             else:
                 probe.step(obs, reward, False, False, executed_action=action)
-        timings.append((time.process_time() - t0) / measure * 1e6)
-    us = sorted(timings)[len(timings) // 2]
-    counted = probe_of()
-    count = getattr(counted.metric, "top_k_touched", lambda: 0)
-    touched = 0
-    for obs, reward, action in steps:
-        if action < 0:
-            counted.begin_episode(obs)
-        else:
-            counted.step(obs, reward, False, False, executed_action=action)
-        touched += count()
+            if count is not None:
+                touched += count(probe)
+        return probe, time.process_time() - t0, touched
+
+    timings = []
+    for _ in range(REPEATS):  # one copy at a time: at 10^6 instances a copy holds over 100 MB
+        probe, seconds, _ = play()
+        timings.append(seconds)
+    us = sorted(timings)[len(timings) // 2] / measure * 1e6
+    _, _, touched = play(lambda p: p.metric.top_k_touched() if hasattr(p.metric, "top_k_touched") else 0)
     return us, touched / measure, probe
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import math
 from typing import Any
 
 import numpy as np
@@ -91,14 +90,10 @@ class BaseAgent(Params):
             if self._proposed is None:
                 raise InvalidInstanceError(f"{type(self).__name__}.step: no episode is running; call begin_episode first")
             return self._proposed
-        if type(executed_action) is int and 0 <= executed_action < self.n_actions:
-            return executed_action  # the usual case, without check_action's conversions
         return check_action(executed_action, self.n_actions, "executed_action")
 
     @staticmethod
     def _check_reward(reward) -> float:
-        if type(reward) is float and math.isfinite(reward):
-            return reward  # the usual case, without check_reward's conversion
         return check_reward(reward)
 
     def frozen_copy(self):

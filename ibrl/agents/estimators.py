@@ -25,7 +25,7 @@ class _MeanEstimator(Params):
             ids, w = neighbourhood.members(0)
             if ids.shape[0] == 0:
                 return np.full(chain.n_actions, float(self.fallback))
-            rows = chain.q_buf.take(ids if chain.capacity is None else chain.slot_of(ids), axis=0)  # q_buf[slots], faster
+            rows = chain.q_buf.take(chain.slot_of(ids), axis=0)  # q_buf[slots], gathered faster
             if not self.weighted:
                 return rows.mean(axis=0)
             # w.dot(rows): the same cblas_dgemv call as w @ rows (numpy's dot and matmul both pass a

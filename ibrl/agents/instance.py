@@ -27,7 +27,6 @@ never acts on it).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -136,7 +135,7 @@ class InstanceAgent(BaseAgent):
             positions, scores = self.metric.sparse_scores(chain)
             neighbourhood = self.selector.select(chain, positions, scores)
         q = self.estimator.estimate(chain, neighbourhood)
-        chain.q_buf[chain.slot_of(chain.end - 1)] = q
+        chain.q_buf[chain.slot_of(chain.newest)] = q
         self._neighbourhood = neighbourhood
         return q
 
@@ -151,20 +150,15 @@ class InstanceAgent(BaseAgent):
     def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
              info: dict | None = None) -> int:
         """Record the transition caused by ``executed_action`` and return the next action."""
-        # the usual inputs (an int action in range, a finite float reward) are checked here, without a call
-        if type(executed_action) is int and 0 <= executed_action < self.n_actions:
-            action = executed_action
-        else:
-            action = self._check_executed(executed_action)
-        if type(reward) is not float or not math.isfinite(reward):
-            reward = self._check_reward(reward)
+        action = self._check_executed(executed_action)
+        reward = self._check_reward(reward)
         features = self.encoder.encode(obs)
         previous = self._previous = self._neighbourhood
         # action, reward and features are validated above (encoder built for this chain)
         chain = self.chain
         chain._append_validated(action, features, reward, bool(terminated))
         if info is not None or self.true_states:  # an empty store has nothing to drop for an unknown state
-            self.true_states.record(chain.end - 1, true_state_of(info), chain.start)
+            self.true_states.record(chain.newest, true_state_of(info), chain.start)
         q = self._evaluate_newest()
         if self.learning and previous is not None:
             self.update.update(self.chain, previous, action, reward, q, bool(terminated))

@@ -53,6 +53,8 @@ _COUNTERS = ("start", "end", "n_episodes")
 
 def check_action(action, n_actions: int, what: str = "action") -> int:
     """``action`` as an int in ``0 .. n_actions - 1``, or InvalidInstanceError naming ``what``."""
+    if type(action) is int and 0 <= action < n_actions:
+        return action  # the usual case (an agent's step), without the conversions below
     try:
         a = int(action)
     except (TypeError, ValueError, OverflowError):
@@ -64,6 +66,8 @@ def check_action(action, n_actions: int, what: str = "action") -> int:
 
 def check_reward(reward, what: str = "reward") -> float:
     """``reward`` as a finite float, or InvalidInstanceError naming ``what``."""
+    if type(reward) is float and math.isfinite(reward):
+        return reward  # the usual case, without the conversion below
     try:
         r = float(reward)
     except (TypeError, ValueError, OverflowError):
@@ -263,8 +267,7 @@ class InstanceChain:
     def _append_validated(self, action: int, features: np.ndarray, reward: float, terminal: bool) -> int:
         """``append`` for callers that already validated everything (an agent with its Encoder,
         ``check_action`` and ``check_reward``): skips the second round of checks on the hot path."""
-        end = self.end
-        if end == 0 or self.terminal_buf[end - 1 if self.capacity is None else (end - 1) % self.capacity]:
+        if self.end == 0 or self.terminal_buf[self.slot_of(self.end - 1)]:
             raise InvalidInstanceError("InstanceChain.append: call begin_episode(obs) first (no episode is open)")
         return self._store(action, features, reward, terminal)
 
@@ -299,15 +302,12 @@ class InstanceChain:
 
     def _store(self, action: int, features: np.ndarray, reward: float, terminal: bool) -> int:
         t = self.end
-        capacity = self.capacity
-        if capacity is None or t < capacity:
-            if t >= self.actions_buf.shape[0]:
+        if self.capacity is None or t < self.capacity:
+            if t >= self.physical_size:
                 self._grow()
-            s = t
-        else:
-            if t - self.start >= capacity:
-                self.start += 1  # evict the oldest: its slot is the one t reuses
-            s = t % capacity
+        elif t - self.start >= self.capacity:
+            self.start += 1  # evict the oldest: its slot is the one t reuses
+        s = self.slot_of(t)
         self.actions_buf[s] = action
         self.features_buf[s] = features
         self.rewards_buf[s] = reward

@@ -18,6 +18,16 @@ from ibrl.metrics._topk_kernels import (  # noqa: F401  (the layout's names, use
 
 
 @_jit
+def _first_level(st, last, episode_length):
+    """The state the walk starts from: the shortest suffix of ``last``'s state whose parent is shorter
+    than ``episode_length`` (no match crosses the episode start), so its level is ``episode_length``."""
+    v = last
+    while st[st[v, LINK], LEN] >= episode_length:
+        v = st[v, LINK]
+    return v
+
+
+@_jit
 def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out_m, out_n, floor):
     """Per pool the ``cache`` best positions >= ``floor`` and their match lengths, best first (see SuffixIndex.query)."""
     width = cache + 1
@@ -27,9 +37,7 @@ def _query(st, caches, pools, meta, episode_length, n_pools, cache, out_ids, out
     n_open = n_pools
     out_n[:] = 0
     touched = 0
-    v = last
-    while st[st[v, LINK], LEN] >= episode_length:
-        v = st[v, LINK]
+    v = _first_level(st, last, episode_length)
     m = episode_length
     prev = -1
     while v > 0 and n_open > 0:
@@ -123,9 +131,7 @@ def _query_local(st, pools, meta, episode_length, n_pools, cache, features, loca
     closed = np.zeros(n_pools, dtype=np.bool_)
     n_open = n_pools
     touched = 0
-    v = last
-    while st[st[v, LINK], LEN] >= episode_length:
-        v = st[v, LINK]
+    v = _first_level(st, last, episode_length)
     m = episode_length
     prev = -1
     while v > 0 and n_open > 0:

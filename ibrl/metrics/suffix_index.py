@@ -302,6 +302,14 @@ class SuffixIndex:
             x = link[x]
 
     # ---------------------------------------------------------------- query
+    def _first_level(self, episode_length: int) -> int:
+        """The state a query starts from: the newest position's state, shortened until its parent's
+        length is below ``episode_length`` (no match crosses the episode start)."""
+        length, link, v = self.length, self.link, self.last
+        while length[link[v]] >= episode_length:
+            v = link[v]
+        return v
+
     def query(self, episode_length: int, level_scores: list, weight: float, floor: int = 0) -> tuple[list, list]:
         """Per pool, the ``cache`` best positions for the newest one and their scores, best first.
 
@@ -323,9 +331,7 @@ class SuffixIndex:
         open_pools = list(range(self.n_pools))
         taken = set()
         touched = 0
-        v = last
-        while length[link[v]] >= episode_length:
-            v = link[v]
+        v = self._first_level(episode_length)
         m = episode_length
         prev = -1
         # Levels are nested subtrees, deepest (longest match) first: everything held so far
@@ -418,9 +424,7 @@ class SuffixIndex:
         held = [[] for _ in range(self.n_pools)]  # (score, position), best first
         closed = [False] * self.n_pools
         n_open, touched = self.n_pools, 0
-        v = last
-        while length[link[v]] >= episode_length:
-            v = link[v]
+        v = self._first_level(episode_length)
         m, prev = episode_length, -1
         while v > 0 and n_open:
             bound = m * wmax * (1.0 + 4.0 * m * 2.0**-53)
