@@ -243,6 +243,17 @@ R_IDS, R_LEN, R_PICK_POOL, R_PICK_RANK, R_COUNT, R_BOUNDS = range(6)
 
 
 @_jit
+def _extend(st, ed, root, caches, pools, meta, symbol, previous_pool):
+    """:func:`_add` of ``symbol`` with the index's own cache and block sizes; nothing for ``symbol`` < 0.
+
+    0, or (nothing changed) the array that lacks room.
+    """
+    if symbol < 0:
+        return 0
+    return _add(st, ed, root, caches, pools, meta, symbol, previous_pool, meta[M_CACHE], meta[M_BLOCK])
+
+
+@_jit
 def _step(st, ed, root, caches, pools, meta, sc, levels, ids, vals, symbol, previous_pool, episode_length):
     """Add ``symbol`` (none if < 0), query the newest position and write the output: one call per agent step.
 
@@ -251,11 +262,10 @@ def _step(st, ed, root, caches, pools, meta, sc, levels, ids, vals, symbol, prev
     held match when ``levels`` is too short for it (the query is in ``sc``:
     extend ``levels`` and call :func:`_emit`).
     """
+    short = _extend(st, ed, root, caches, pools, meta, symbol, previous_pool)
+    if short:
+        return -1 - short
     n_pools, cache = meta[M_POOLS], meta[M_CACHE]
-    if symbol >= 0:
-        short = _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK])
-        if short:
-            return -1 - short
     w = n_pools * cache
     out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
     out_m = sc[R_LEN, :w].reshape((n_pools, cache))
@@ -276,11 +286,10 @@ def _emit(meta, sc, levels, ids, vals):
 def _step_local(st, ed, root, caches, pools, meta, sc, out_s, ids, vals, symbol, previous_pool, episode_length,
                 features, local, table):
     """:func:`_step` for WNNM's varying weights (scores in ``out_s``, see :func:`_query_local`); returns < -1 or -1."""
+    short = _extend(st, ed, root, caches, pools, meta, symbol, previous_pool)
+    if short:
+        return -1 - short
     n_pools, cache = meta[M_POOLS], meta[M_CACHE]
-    if symbol >= 0:
-        short = _add(st, ed, root, caches, pools, meta, symbol, previous_pool, cache, meta[M_BLOCK])
-        if short:
-            return -1 - short
     w = n_pools * cache
     out_ids = sc[R_IDS, :w].reshape((n_pools, cache))
     out_n = sc[R_COUNT, :n_pools]
