@@ -12,8 +12,9 @@ generator.  Heavily aliased: about N/21 instances share the newest one's
 key.
 
 For each size N the chain is first filled to N instances with the metric
-kept in step, then ``--measure`` further agent steps are timed on copies of
-that state: with the top-K path (``metric.top_k``, forced on from the first
+kept in step (one agent per path, each holding only its path's state, as a
+run does), then ``--measure`` further agent steps are timed on copies of
+that state: with the top-K path (``agent.metric_state.top_k``, forced on from the first
 instance, its kernels compiled first) on the compiled suffix index, and with
 the dense path (``agent.use_top_k = False``: ``sparse_scores`` +
 ``selector.select``).  A default agent takes the dense path until the mean
@@ -48,7 +49,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from stream import NVEC, make_stream  # noqa: E402
 
 from ibrl.agents import make_agent  # noqa: E402
-from ibrl.core import mark_global_features  # noqa: E402
+from ibrl.core import TopKCapable, mark_global_features  # noqa: E402
+from ibrl.metrics.top_k_path import HardMatchState  # noqa: E402
 
 
 def make_ring_stream(n_steps: int, seed: int = 0):
@@ -87,16 +89,16 @@ def _request(agent):
 def _fill(agent, stream, upto, dense: bool, top_k: bool):
     """Grow the agent's chain with the metric kept in step on the paths asked for (no learning: faster, same shape)."""
     actions, feats, rewards = stream
-    chain, metric, request = agent.chain, agent.metric, _request(agent)
+    chain, state, request = agent.chain, agent.metric_state, _request(agent)  # the chain pushes into the state
     for t in range(len(chain), upto):
         if actions[t] < 0:
             chain.begin_episode(feats[t])
         else:
             chain.append(int(actions[t]), feats[t], float(rewards[t]))
         if top_k and request is not None:
-            metric.top_k(chain, *request)
+            state.top_k(*request)
         if dense:
-            metric.sparse_scores(chain)
+            state.sparse_scores()
 
 
 REPEATS = 3
@@ -135,7 +137,7 @@ def _time_steps(agent, stream, n, measure, use_top_k):
         probe, seconds, _ = play()
         timings.append(seconds)
     us = sorted(timings)[len(timings) // 2] / measure * 1e6
-    _, _, touched = play(lambda p: p.metric.top_k_touched() if hasattr(p.metric, "top_k_touched") else 0)
+    _, _, touched = play(lambda p: p.metric_state.top_k_touched() if isinstance(p.metric_state, HardMatchState) else 0)
     return us, touched / measure, probe
 
 
@@ -155,22 +157,26 @@ def _reference_us(agent, budget):
 def bench(name, stream_name, sizes, measure, ref_budget, dense_max, ref_max):
     make, space = STREAMS[stream_name]
     stream = make(max(sizes) + measure)
-    agent = _agent(name, space())
-    has_top_k = _request(agent) is not None and getattr(agent.metric, "top_k", None) is not None
+    # two agents on the same stream, each in the state a run on its path has: a bound state keeps up every
+    # path it holds on each append, so one agent kept in step on both would time both on every step
+    agent, twin = _agent(name, space()), _agent(name, space())
+    has_top_k = _request(agent) is not None and isinstance(agent.metric_state, TopKCapable)
     rows = []
     dense_alive = True
     for n in sizes:
         dense = dense_alive and n <= dense_max
         dense_alive = dense
-        _fill(agent, stream, n, dense=dense, top_k=has_top_k)
+        _fill(agent, stream, n, dense=not has_top_k, top_k=has_top_k)
+        if dense and has_top_k:
+            _fill(twin, stream, n, dense=True, top_k=False)
         fast_us, touched, fast = _time_steps(agent, stream, n, measure, True)
-        fast_ok = has_top_k and getattr(fast.metric, "_top_k_state", None) is not None
+        fast_ok = has_top_k and fast.metric_state.top is not None
         dense_us, cand, dense_b = float("nan"), -1, float("nan")
         if dense:
-            dense_us, _, slow = _time_steps(agent, stream, n, measure, False)
-            cand = len(slow.metric.sparse_scores(slow.chain)[0])
-            dense_b = (slow.chain.nbytes() + slow.metric.nbytes() - _index_bytes(slow.metric)) / len(slow.chain)
-        fast_b = (fast.chain.nbytes() + _index_bytes(fast.metric)) / len(fast.chain) if fast_ok else float("nan")
+            dense_us, _, slow = _time_steps(twin if has_top_k else agent, stream, n, measure, False)
+            cand = len(slow.metric_state.sparse_scores()[0])
+            dense_b = (slow.chain.nbytes() + slow.metric_state.nbytes() - _index_bytes(slow.metric_state)) / len(slow.chain)
+        fast_b = (fast.chain.nbytes() + _index_bytes(fast.metric_state)) / len(fast.chain) if fast_ok else float("nan")
         ref_us = _reference_us(agent, ref_budget) if n <= ref_max else float("nan")
         row = (stream_name, name, n, fast_us if fast_ok else float("nan"), touched, dense_us, cand, ref_us, fast_b,
                dense_b)
@@ -188,9 +194,9 @@ def _calibration_ms():
     return (time.process_time() - t0) * 1e3
 
 
-def _index_bytes(metric):
-    state = getattr(metric, "_top_k_state", None)
-    return 0 if state is None else state["index"].nbytes()
+def _index_bytes(state):
+    top = getattr(state, "top", None)
+    return 0 if top is None else top["index"].nbytes()
 
 
 HEADER = (f"{'stream':6s} {'agent':6s} {'chain':>9s} {'top-K µs':>9s} {'touched':>8s} {'dense µs':>9s} "

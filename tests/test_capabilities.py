@@ -12,6 +12,7 @@ from ibrl.agents.selectors import TopKSelector
 from ibrl.agents.updates import NSMUpdate
 from ibrl.core import protocols
 from ibrl.core.errors import ConfigError
+from ibrl.core import InstanceChain
 from ibrl.metrics import NSMMetric
 from tests.helpers import CueCorridor
 
@@ -27,7 +28,9 @@ def test_the_capability_protocols_declare_what_the_agents_use():
     assert {"top_k", "top_k_request", "check_chain", "nbytes", "validate", "end_episode", "learn_from_suppressed",
             "neighbourhood_diagnostics"} <= PROTOCOL_METHODS
     metric, selector = NSMMetric(), TopKSelector()
-    assert isinstance(metric, protocols.TopKCapable) and isinstance(metric, protocols.MemoryAccounting)
+    state = metric.bind(InstanceChain(2, 2))  # the running state, where the top-K path and the memory are
+    assert isinstance(metric, protocols.Bindable)
+    assert isinstance(state, protocols.TopKCapable) and isinstance(state, protocols.MemoryAccounting)
     assert isinstance(selector, protocols.TopKRequesting) and not isinstance(selector, protocols.TopKCapable)
     assert protocols.missing_methods(object(), protocols.UpdateRule) == ["update", "end_episode"]
 
@@ -82,9 +85,12 @@ def _play(agent, env, steps, seed=0):
 
 
 def test_the_step_path_asks_a_metric_for_nothing_it_did_not_declare():
-    """A metric without top_k (or nbytes, check_chain): the agent finds out once, when built, not on every step."""
+    """A metric without bind (so no bound state, no top_k), nbytes or check_chain: the agent finds out once, when built.
+
+    It then asks the metric itself with the chain (the bare Metric protocol), through a MetricOnChain.
+    """
     env = CueCorridor()
-    metric, looked = recording(NSMMetric(match_reward=False), hidden=("top_k", "nbytes", "check_chain"))
+    metric, looked = recording(NSMMetric(match_reward=False), hidden=("bind", "top_k", "nbytes", "check_chain"))
     agent = InstanceAgent(env.observation_space, env.action_space, metric, TopKSelector(k=2, pool="per_action"),
                           UniformMean(), NSMUpdate(), EpsilonGreedy(), seed=0)
     assert "validate" in looked and not isinstance(metric, protocols.TopKCapable)
@@ -126,9 +132,9 @@ def test_an_agent_whose_selector_makes_no_top_k_request_scores_and_selects():
 
     env = CueCorridor()
     metric = NSMMetric(match_reward=False)
-    metric.top_k = lambda *args: pytest.fail("top_k was called though the selector makes no request")
     agent = InstanceAgent(env.observation_space, env.action_space, metric, Selector(k=2), UniformMean(), NSMUpdate(),
                           EpsilonGreedy(), seed=0)
+    agent.metric_state.top_k = lambda *args: pytest.fail("top_k was called though the selector makes no request")
     assert agent._top_k is True and agent.selector.top_k_request() is None
     _play(agent, env, 20)
     assert len(agent.chain) > 20

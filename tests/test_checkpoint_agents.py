@@ -109,7 +109,7 @@ def test_every_registered_agent_round_trips_and_continues_identically(tmp_path, 
         agent.metric.top_k_after_candidates = 0  # the top-K path from the first step (no waiting for aliasing)
     loaded = check_round_trip(agent, env, tmp_path)
     if case == "nsm top-K suffix index":
-        assert getattr(loaded.metric, "_top_k_state", None) is not None  # the suffix index was in the file
+        assert loaded.metric_state.top is not None  # the suffix index was in the file
 
 
 @pytest.mark.parametrize("case", list(INSTANCE_CASES))

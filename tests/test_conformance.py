@@ -190,17 +190,21 @@ def test_check_metric_proves_a_top_k_answer_against_the_best_of_the_pool():
     from ibrl.core import MetricCheckError, check_metric
     from ibrl.core.protocols import Neighbourhood
     from ibrl.metrics import NSMMetric
+    from ibrl.metrics.top_k_path import HardMatchState
 
-    class OneTooOld(NSMMetric):
+    class OneTooOldState(HardMatchState):
         """A bug: the shortcut's global answer names the instance before each neighbour."""
 
-        def top_k(self, chain, k, pool):
-            nb = super().top_k(chain, k, pool)
+        def top_k(self, k, pool):
+            nb, chain = super().top_k(k, pool), self.chain
             if nb is None or pool != "global" or not nb.members(0)[0].shape[0] or nb.members(0)[0][0] <= chain.start:
                 return nb
             ids, scores = nb.members(0)
             return Neighbourhood((ids - 1,) * chain.n_actions, (scores,) * chain.n_actions, True)
 
+    class OneTooOld(NSMMetric):
+        state_type = OneTooOldState
+
     with pytest.raises(MetricCheckError, match=r"^check_top_k_matches_selection failed: seed 0, step \d+: "
-                                               r"top_k\(chain, 2, 'global'\) returned"):
+                                               r"top_k\(2, 'global'\) returned"):
         check_metric(OneTooOld())

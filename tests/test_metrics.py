@@ -121,17 +121,18 @@ def test_sparse_scores_are_the_nonzero_part():
         assert np.all(np.diff(pos) > 0)
 
 
-def test_metric_that_fell_behind_an_evicting_chain_says_so():
+def test_a_bound_state_cannot_fall_behind_an_evicting_chain():
+    """The chain pushes every append into its bound states: read after many evictions, the scores are the unbounded twin's."""
     chain = InstanceChain(1, 2, capacity=5, feature_dtype=np.int64)
-    metric = NSMMetric()
-    chain.begin_episode([0])
-    for t in range(3):
-        chain.append(0, [t % 2], 0.0)
-    metric.scores(chain)
-    for t in range(10):
-        chain.append(0, [t % 2], 0.0)
-    with pytest.raises(MetricStateError, match="fell behind an evicting chain"):
-        metric.scores(chain)
+    twin = InstanceChain(1, 2, feature_dtype=np.int64)
+    state, reference = NSMMetric().bind(chain), NSMMetric()
+    for c in (chain, twin):
+        c.begin_episode([0])
+        for t in range(13):
+            c.append(0, [t % 2], 0.0)
+    assert chain.start == 9
+    np.testing.assert_array_equal(state.scores(), reference.reference_scores(twin)[chain.start:])
+    assert state.scores().max() > len(chain)  # matches reaching back past the window, carried from evicted instances
 
 
 def test_wnnm_without_marked_global_features_takes_every_feature_as_global():
@@ -242,14 +243,11 @@ def test_params_are_introspectable_and_clonable():
 
 
 class _Broken(NSMMetric):
-    """Adds 1 to every score: must fail the checker."""
+    """Adds 1 to every score of its fast path: must fail the checker."""
 
-    def sparse_scores(self, chain):
-        pos, vals = super().sparse_scores(chain)
-        return pos, vals + 1.0
-
-    def scores(self, chain):
-        return super().scores(chain) + (np.arange(max(len(chain) - 1, 0)) == 0)
+    def advance(self, chain, t, prev_ids, prev_scores, scratch):
+        ids, vals = super().advance(chain, t, prev_ids, prev_scores, scratch)
+        return ids, vals + 1.0
 
 
 def test_check_metric_catches_a_wrong_metric_and_names_the_check():
@@ -260,16 +258,16 @@ def test_check_metric_catches_a_wrong_metric_and_names_the_check():
 class _Forgetful(NSMMetric):
     """Drops the carry on the fast path: the reference check must name it."""
 
-    def advance(self, chain, t, prev_ids, prev_scores):
-        ids, vals = super().advance(chain, t, prev_ids, prev_scores)
+    def advance(self, chain, t, prev_ids, prev_scores, scratch):
+        ids, vals = super().advance(chain, t, prev_ids, prev_scores, scratch)
         return ids, np.ones(ids.shape[0])
 
 
 class _Unsorted(NSMMetric):
     """Returns its ids in descending order."""
 
-    def advance(self, chain, t, prev_ids, prev_scores):
-        ids, vals = super().advance(chain, t, prev_ids, prev_scores)
+    def advance(self, chain, t, prev_ids, prev_scores, scratch):
+        ids, vals = super().advance(chain, t, prev_ids, prev_scores, scratch)
         return ids[::-1].copy(), vals[::-1].copy()
 
 
@@ -356,7 +354,7 @@ def test_hard_match_memory_stays_bounded_with_capacity():
     for item in random_stream(rng, 3000, 3, 2, 3, episode_every=10**9):
         feed(chain, item)
         metric.sparse_scores(chain)
-    assert metric.index_size() <= 2 * 100
+    assert metric.bound_to(chain).index_size() <= 2 * 100
 
 
 def test_validation_runs_once_after_the_outermost_init_and_keeps_the_signature():

@@ -135,7 +135,8 @@ def test_queries_work_after_the_top_k_path_took_over(name, params):
     for item in stream:
         feed(frozen, item)
         assert metric.top_k(frozen, 2, "global") is not None
-    assert "_index" not in metric.__dict__
+    state = metric.bound_to(frozen)
+    assert state.scratch is None  # the dense path's hash index was dropped
     for round_ in range(2):  # the second round extends the cached index by the instances appended since
         query = metric.start_query(frozen)
         rollout = random_stream(rng, 10, 3, 3, 2, episode_every=5)
@@ -144,7 +145,7 @@ def test_queries_work_after_the_top_k_path_took_over(name, params):
             positions, scores = metric.query(frozen, query, -1 if action is None else action, features, reward)
             want = reference(name, params, stream, episode, None, None, frozen)
             np.testing.assert_allclose(dense(frozen, positions, scores), want)
-        assert "_query_cache" in metric.__dict__ and "_query_cache" not in metric.__getstate__()
+        assert state._query_cache is not None and "_query_cache" not in state.__getstate__()
         more = random_stream(rng, 30, 3, 3, 2, episode_every=15)[1:]
         for item in more:
             feed(frozen, item)

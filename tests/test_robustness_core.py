@@ -72,5 +72,5 @@ def test_capacity_keeps_chain_index_and_allocations_flat(name):
             marks.append(tracemalloc.get_traced_memory()[0])
     tracemalloc.stop()
     assert len(agent.chain) == 1_000 and agent.chain.physical_size == 1_000
-    assert agent.metric.index_size() <= 2 * 1_000
+    assert agent.metric_state.index_size() <= 2 * 1_000
     assert marks[2] - marks[0] < 2_000_000, marks  # no growth with the stream once the capacity is reached

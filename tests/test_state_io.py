@@ -306,3 +306,42 @@ def test_a_name_in_a_dunder_module_of_ibrl_imports_nothing(tmp_path):
     with pytest.raises(ChainFormatError, match="refused to build a 'ibrl.__main__.main'"):
         decode({"$": "object", "class": "ibrl.__main__.main", "state": None}, {}, where="forged")
     assert already or "ibrl.__main__" not in sys.modules
+
+
+# ------------------------------------------------------------ agents saved before bound states
+
+def _old_file_helpers():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_state_v3", os.path.join(os.path.dirname(__file__), "data",
+                                                                              "make_state_v3.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_agents_saved_before_bound_states_load_into_bound_states_and_go_on_exactly():
+    """tests/data/state_v3_769be7c.ckpt was written at 769be7c, when a metric held its running state in its own
+    attributes (dense path, top-K index, evicting chains, wnnm's packed features, the kernel metrics' indexes).
+    Loading moves that state into the agent's bound state, and each agent continues with the actions and Q
+    values it gave then (tests/data/make_state_v3.py wrote them)."""
+    import json
+
+    from ibrl.metrics import HistoryState
+
+    helpers = _old_file_helpers()
+    tree, meta = persistence.load_state(os.path.join(os.path.dirname(__file__), "data", "state_v3_769be7c.ckpt"))
+    with open(os.path.join(os.path.dirname(__file__), "data", "state_v3_769be7c.json")) as f:
+        expected = json.load(f)
+    assert sorted(tree["agents"]) == sorted(expected) == sorted(helpers.CASES)
+    for case, agent in tree["agents"].items():
+        state = agent.metric_state
+        assert isinstance(state, HistoryState) and agent.chain.bound_states == [state], case
+        assert not any(name in vars(agent.metric) for name in ("_uid", "_t", "_index", "_top_k_state")), case
+        if "top-K" in case:
+            assert state.top is not None, case  # the suffix index came over, not rebuilt
+        elif case == "nsm evicting":  # taken over, not replayed: a replay of the 60 held instances would have just swept
+            assert state.scratch.since_sweep == (len(agent.chain) + agent.chain.start) % 60 != 0
+        got = helpers.drive(agent, helpers.observations(helpers.CASES[case][1], 120, 3), seed=5, record=True)
+        assert got == expected[case], case
+

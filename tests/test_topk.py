@@ -306,10 +306,10 @@ def test_agent_is_bit_identical_with_and_without_the_shortcut(name, overrides, a
     assert np.array_equal(got[1], want[1])
     assert np.array_equal(got[2], want[2])
     # the shortcut really ran (or, with a capacity and local weights, really declined)
-    state = getattr(fast.metric, "_top_k_state", None)
+    state = fast.metric_state.top
     declines = overrides.get("capacity") is not None and local and overrides.get("metric", {}).get("local_weight") != 0.0
     assert (state is not None) == (not declines)
-    assert getattr(slow.metric, "_top_k_state", None) is None
+    assert slow.metric_state.top is None
 
 
 def test_a_pickled_agent_keeps_its_index_and_acts_the_same():
@@ -325,7 +325,7 @@ def test_a_pickled_agent_keeps_its_index_and_acts_the_same():
     for _ in range(400):
         obs, reward, terminated, truncated, _ = env.step(action)
         action = agent.step(obs, reward, terminated, truncated)
-    index = agent.metric._top_k_state["index"]
+    index = agent.metric_state.top["index"]
     plain = (int, float, bool, dict, np.ndarray)
     assert all(isinstance(v, plain) for v in vars(index).values()), vars(index)
     restored = pickle.loads(pickle.dumps(agent))

@@ -124,9 +124,10 @@ def test_a_shrinking_reach_equals_brute_force(shrink):
             seen += int(metric.scores(chain).astype(bool).sum())
         else:
             metric.scores(chain)
-    expected = 1.0 / metric._emb.dim if shrink == "auto" else shrink
-    assert metric.shrink_exponent() == expected and metric._emb.dim == 8  # 2 features, their 2 changes, a one-hot action per lag
-    assert metric.width(399) == pytest.approx(1.5 * (30 / 400) ** expected)
+    worker = metric.bound_to(chain).worker  # the copy the bound state runs the metric on: it holds the units
+    expected = 1.0 / worker._emb.dim if shrink == "auto" else shrink
+    assert worker.shrink_exponent() == expected and worker._emb.dim == 8  # 2 features, their 2 changes, a one-hot action per lag
+    assert worker.width(399) == pytest.approx(1.5 * (30 / 400) ** expected)
     assert seen > 0  # the check compared non-zero scores, not only empty neighbourhoods
 
 
@@ -229,4 +230,4 @@ def test_window_kernel_agent_repeats_under_a_seed():
         runs.append((_rollout(agent, env, 500, seed=4), agent.chain.q_buf[: len(agent.chain)].copy()))
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    assert agent.metric._index is not None  # past the warm-up, the radius index answers
+    assert agent.metric_state.worker._index is not None  # past the warm-up, the radius index answers

@@ -2,18 +2,22 @@
 
 One step of the loop, after the environment answered action ``a_t``::
 
-    chain.append(a_t, o_t, r_t)                 # the instance s_t
-    positions, d = metric.sparse_scores(chain)  # history match against s_t
+    chain.append(a_t, o_t, r_t)                 # the instance s_t; the chain pushes it into metric_state
+    positions, d = metric_state.sparse_scores() # history match against s_t
     N_t = selector.select(chain, positions, d)  # K nearest
     Q(s_t) = estimator.estimate(chain, N_t)     # stored as Q[t, ·]
     update.update(chain, N_{t-1}, a_t, r_t, Q(s_t), terminated)
     update.end_episode(chain)                   # only when the episode ended
     a_{t+1} = policy.select(Q(s_t), greedy, PolicyContext(chain, N_t))
 
-When the metric is :class:`~ibrl.core.protocols.TopKCapable` (an exact
-shortcut, see :meth:`ibrl.metrics.HistoryMetric.top_k`) and the selector
+``metric_state = metric.bind(chain)`` is the metric's running state on the
+agent's chain (:class:`ibrl.metrics.HistoryState`), made when the agent is
+built; the agent owns the chain and its bound state, and its checkpoints
+store both.  When the bound state is
+:class:`~ibrl.core.protocols.TopKCapable` (an exact shortcut, see
+:meth:`ibrl.metrics.top_k_path.HardMatchState.top_k`) and the selector
 :class:`~ibrl.core.protocols.TopKRequesting`, the two middle lines are one
-``metric.top_k(chain, k, pool)`` call with the same result; set
+``metric_state.top_k(k, pool)`` call with the same result; set
 ``agent.use_top_k = False`` to force the two-call path.  The agent resolves
 such optional capabilities of its parts once, when it is built or loaded,
 not on every step.
@@ -51,6 +55,7 @@ from ibrl.core.protocols import (
     TopKRequesting,
     UpdateRule,
     Validating,
+    bind_metric,
     missing_methods,
 )
 
@@ -66,7 +71,7 @@ def _check_part(name: str, part: Any, protocol: type) -> None:
                           f"{protocol.__name__} protocol{hint}")
     if isinstance(part, Validating):
         part.validate()
-from ibrl.metrics.base import HistoryMetric
+from ibrl.metrics.base import HistoryMetric, HistoryState
 
 
 class InstanceAgent(BaseAgent):
@@ -139,6 +144,7 @@ class InstanceAgent(BaseAgent):
         )
         if isinstance(metric, ChainChecking):  # e.g. WNNM: do its global features fit?
             metric.check_chain(self.chain)
+        self.metric_state = bind_metric(metric, self.chain)
         self.policy.seed(seed)
         _kernels.KERNELS.usable()  # compiles the per-step kernels in the background; numpy answers meanwhile
         self._neighbourhood = None
@@ -151,13 +157,18 @@ class InstanceAgent(BaseAgent):
 
     def _bind_capabilities(self) -> None:
         """Resolve the parts' optional capabilities (:mod:`ibrl.core.protocols`) once, so the step path never asks."""
-        self._top_k = isinstance(self.metric, TopKCapable) and isinstance(self.selector, TopKRequesting)
+        self._top_k = isinstance(self.metric_state, TopKCapable) and isinstance(self.selector, TopKRequesting)
 
     def __getstate__(self) -> dict:
         return {name: value for name, value in self.__dict__.items() if name not in self._CAPABILITIES}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        if "metric_state" not in state:  # saved before bound states: the metric held its running state
+            metric = self.metric
+            legacy = metric.pop_legacy_state() if isinstance(metric, HistoryMetric) else {}
+            self.metric_state = (metric.state_type.from_legacy(metric, self.chain, legacy) if legacy
+                                 else bind_metric(metric, self.chain))
         self._bind_capabilities()
 
     #: Use the metric's exact ``top_k`` shortcut when metric and selector offer it (False: always score and select).
@@ -167,9 +178,9 @@ class InstanceAgent(BaseAgent):
         chain = self.chain
         neighbourhood = None
         if self._top_k and self.use_top_k and (spec := self.selector.top_k_request()) is not None:
-            neighbourhood = self.metric.top_k(chain, *spec)
+            neighbourhood = self.metric_state.top_k(*spec)
         if neighbourhood is None:
-            positions, scores = self.metric.sparse_scores(chain)
+            positions, scores = self.metric_state.sparse_scores()
             neighbourhood = self.selector.select(chain, positions, scores)
         q = self.estimator.estimate(chain, neighbourhood)
         chain.q_buf[chain.slot_of(chain.newest)] = q
@@ -212,10 +223,10 @@ class InstanceAgent(BaseAgent):
         return (self._transitions, self.chain.uid, self.chain.end)
 
     def _rollout_memory(self):
-        if not isinstance(self.metric, HistoryMetric):  # a protocol-only metric has no query: a frozen copy plays
+        if not isinstance(self.metric_state, HistoryState):  # a protocol-only metric has no query: a frozen copy plays
             return super()._rollout_memory()
         # the estimator's own copy: an estimator may keep running state (fallback="max_seen"), and a rollout changes nothing
-        return InstanceRollout(self.metric.start_query(self.chain), copy.deepcopy(self.estimator))
+        return InstanceRollout(self.metric_state.start_query(), copy.deepcopy(self.estimator))
 
     def _rollout_needs_reward(self) -> bool:
         return not isinstance(self.metric, HistoryMetric) or self.metric.uses_rewards()
@@ -231,7 +242,7 @@ class InstanceAgent(BaseAgent):
         if not isinstance(memory, InstanceRollout):
             return super()._rollout_act(state, obs, action, reward, info, greedy, done)
         features = np.asarray(self.encoder.encode(obs, learn=False), dtype=chain.feature_dtype)
-        positions, scores = self.metric.query(chain, memory.query, action, features, reward)
+        positions, scores = self.metric_state.query(memory.query, action, features, reward)
         neighbourhood = memory.neighbourhood = self.selector.select(chain, positions, scores)
         q = memory.q = memory.estimator.estimate(chain, neighbourhood)
         memory.true_state = true_state_of(info)
@@ -279,8 +290,9 @@ class InstanceAgent(BaseAgent):
         return neighbourhood_purity(nb.ids, nb.scores, store.get, store.get(self.chain.newest))
 
     def nbytes(self) -> int:
-        """Bytes held by the chain and, if the metric is :class:`~ibrl.core.protocols.MemoryAccounting`, its numpy state."""
-        metric_bytes = self.metric.nbytes() if isinstance(self.metric, MemoryAccounting) else 0
+        """Bytes held by the chain and, if it is :class:`~ibrl.core.protocols.MemoryAccounting`, the metric's bound state."""
+        state = self.metric_state
+        metric_bytes = state.nbytes() if isinstance(state, MemoryAccounting) else 0
         return self.chain.nbytes() + metric_bytes
 
 

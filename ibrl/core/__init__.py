@@ -28,6 +28,7 @@ from ibrl.core.persistence import load_chain, save_chain
 from ibrl.core.protocols import (
     Agent,
     Behaviour,
+    Bindable,
     ChainChecking,
     Estimator,
     MemoryAccounting,
@@ -65,6 +66,6 @@ __all__ = [
     "EnvFigures", "EvalEpisode", "env_figures_for", "register_env_figures",
     "check_metric", "global_features_of", "load_chain", "save_chain", "make_encoder", "mark_global_features", "metric_checks",
     "parametrize_with_checks", "CheckError", "check_agent", "check_policy", "check_update_rule",
-    "ChainChecking", "MemoryAccounting", "NeighbourhoodDiagnosing", "SuppressedLearner", "TopKCapable",
+    "Bindable", "ChainChecking", "MemoryAccounting", "NeighbourhoodDiagnosing", "SuppressedLearner", "TopKCapable",
     "TopKRequesting", "Validating",
 ]

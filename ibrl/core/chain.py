@@ -160,6 +160,9 @@ class InstanceChain:
         self.end = 0
         self.n_episodes = 0
         self._allocate(self._slots_for(0))
+        #: States bound to this chain (a metric's :meth:`~ibrl.metrics.HistoryMetric.bind`): each one's
+        #: ``push()`` is called right after every append, so they never fall behind.  Saved and copied with the chain.
+        self.bound_states: list = []
 
     def _allocate(self, size: int) -> None:
         """Fresh zeroed buffers of ``size`` slots for every column."""
@@ -201,6 +204,7 @@ class InstanceChain:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
+        state.setdefault("bound_states", [])  # a chain saved before bound states
         size = int(state.pop("_physical_size"))
         for name in COLUMNS.values():
             written = state[name]
@@ -315,6 +319,8 @@ class InstanceChain:
         self.terminal_buf[s] = terminal
         self.q_buf[s] = self.initial_q
         self.end = t + 1
+        for state in self.bound_states:
+            state.push()
         return t
 
     def mark_terminal(self) -> None:

@@ -49,7 +49,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from ibrl.core.chain import InstanceChain, twin_chain
-from ibrl.core.protocols import TopKCapable
+from ibrl.core.protocols import Bindable, TopKCapable, bind_metric
 
 
 class CheckError(AssertionError):
@@ -140,15 +140,16 @@ def check_params_and_clone(metric, settings: CheckSettings) -> None:
 
 def check_advance_output(metric, settings: CheckSettings) -> None:
     """Every ``advance`` step returns int64 ascending ids in ``start .. t-1`` and float64 finite scores >= 0."""
-    if not callable(getattr(metric, "advance", None)):
+    if not callable(getattr(metric, "advance", None)) or not isinstance(metric, Bindable):
         return
     for seed, stream in _streams(settings):
         for capacity in (None, settings.capacity):
-            chain, m = settings.chain(seed, capacity), _fresh(metric)
-            inner = m.advance
+            chain = settings.chain(seed, capacity)
+            state = _fresh(metric).bind(chain)
+            inner = state._advance
 
-            def advance(chain, t, prev_ids, prev_scores, inner=inner, seed=seed, capacity=capacity):
-                ids, vals = inner(chain, t, prev_ids, prev_scores)
+            def advance(chain, t, prev_ids, prev_scores, *scratch, inner=inner, seed=seed, capacity=capacity):
+                ids, vals = inner(chain, t, prev_ids, prev_scores, *scratch)
                 where = f"seed {seed}, capacity {capacity}, advance(t={t})"
                 for name, arr, dtype in (("ids", ids, np.int64), ("scores", vals, np.float64)):
                     if not isinstance(arr, np.ndarray) or arr.dtype != dtype or arr.ndim != 1:
@@ -162,10 +163,10 @@ def check_advance_output(metric, settings: CheckSettings) -> None:
                     raise MetricCheckError(f"{where}: scores must be finite and >= 0, got {vals[:8]}")
                 return ids, vals
 
-            m.advance = advance  # shadow the bound method on this clone only
+            state._advance = advance  # the bound state's step, checked (this state only)
             for item in stream:
                 _feed(chain, item)
-                m.sparse_scores(chain)
+            state.unbind()
 
 
 def check_scores_dtype_shape(metric, settings: CheckSettings) -> None:
@@ -173,36 +174,39 @@ def check_scores_dtype_shape(metric, settings: CheckSettings) -> None:
     empty = settings.chain(0)
     _check_vector("empty chain", empty, _fresh(metric).scores(empty))
     for seed, stream in _streams(settings):
-        chain, m = settings.chain(seed), _fresh(metric)
+        chain = settings.chain(seed)
+        m = bind_metric(_fresh(metric), chain)
         for step, item in enumerate(stream):
             _feed(chain, item)
-            _check_vector(f"seed {seed}, step {step}", chain, m.scores(chain))
+            _check_vector(f"seed {seed}, step {step}", chain, m.scores())
 
 
 def check_sparse_equals_dense(metric, settings: CheckSettings) -> None:
     """``sparse_scores`` is the non-zero part of ``scores``: int64 positions strictly ascending, float64 values > 0."""
     for seed, stream in _streams(settings):
-        chain, m = settings.chain(seed), _fresh(metric)
+        chain = settings.chain(seed)
+        m = bind_metric(_fresh(metric), chain)
         for step, item in enumerate(stream):
             _feed(chain, item)
             where = f"seed {seed}, step {step}"
-            pos, vals = m.sparse_scores(chain)
+            pos, vals = m.sparse_scores()
             if not (isinstance(pos, np.ndarray) and pos.dtype == np.int64 and isinstance(vals, np.ndarray) and vals.dtype == np.float64):
                 raise MetricCheckError(f"{where}: sparse_scores must return (int64, float64) arrays, got "
                                        f"({getattr(pos, 'dtype', type(pos))}, {getattr(vals, 'dtype', type(vals))})")
-            dense = m.scores(chain)
+            dense = m.scores()
             nz = np.flatnonzero(dense)
             if not (np.array_equal(pos, nz) and settings.close(vals, dense[nz])):
                 raise MetricCheckError(f"{where}: sparse_scores is not the non-zero part of scores (positions {pos[:5]} vs {nz[:5]})")
 
 
 def check_fast_path_equals_reference(metric, settings: CheckSettings) -> None:
-    """Called after every append, ``scores`` equals ``reference_scores`` (every ``reference_every``-th step and the last)."""
+    """Bound to a chain, the state's ``scores`` equal ``reference_scores`` (every ``reference_every``-th step and the last)."""
     for seed, stream in _streams(settings):
-        chain, m = settings.chain(seed), _fresh(metric)
+        chain = settings.chain(seed)
+        m = bind_metric(_fresh(metric), chain)
         for step, item in enumerate(stream):
             _feed(chain, item)
-            got = m.scores(chain)
+            got = m.scores()
             if step % settings.reference_every and step != len(stream) - 1:
                 continue
             ref = _fresh(metric).reference_scores(chain)
@@ -213,14 +217,15 @@ def check_fast_path_equals_reference(metric, settings: CheckSettings) -> None:
 
 
 def check_called_once_equals_incremental(metric, settings: CheckSettings) -> None:
-    """A fresh metric called once on a whole chain (lazy catch-up) equals one called after every append."""
+    """A metric bound to a whole chain at the end (replaying it) equals one bound before the first append."""
     for seed, stream in _streams(settings):
-        chain, m = settings.chain(seed), _fresh(metric)
+        chain = settings.chain(seed)
+        m = bind_metric(_fresh(metric), chain)
         for item in stream:
             _feed(chain, item)
-            m.sparse_scores(chain)
-        if not settings.close(_fresh(metric).scores(chain), m.scores(chain)):
-            raise MetricCheckError(f"seed {seed}: a fresh metric called once at the end disagrees with the incremental one")
+            m.sparse_scores()
+        if not settings.close(bind_metric(_fresh(metric), chain).scores(), m.scores()):
+            raise MetricCheckError(f"seed {seed}: a metric bound at the end disagrees with the one bound from the start")
 
 
 def check_literal_reading(metric, settings: CheckSettings) -> None:
@@ -230,12 +235,12 @@ def check_literal_reading(metric, settings: CheckSettings) -> None:
         return
     for seed, stream in _streams(settings):
         chain = settings.chain(seed)
-        current = type(metric)(**{**params, "include_current": True})
-        literal = type(metric)(**{**params, "include_current": False})
+        current = bind_metric(type(metric)(**{**params, "include_current": True}), chain)
+        literal = bind_metric(type(metric)(**{**params, "include_current": False}), chain)
         before = np.zeros(0)
         for step, item in enumerate(stream):
             _feed(chain, item)
-            now, lit = current.scores(chain), literal.scores(chain)
+            now, lit = current.scores(), literal.scores()
             want = np.zeros_like(lit)
             if not chain.is_episode_start(chain.newest) and len(chain) > 2:
                 want[1:] = before[: len(want) - 1]
@@ -255,11 +260,11 @@ def check_episode_boundaries(metric, settings: CheckSettings) -> None:
         for item_a, item_b in zip(*pasts):
             _feed(a, item_a)
             _feed(b, item_b)
-        ma, mb = _fresh(metric), _fresh(metric)
+        ma, mb = bind_metric(_fresh(metric), a), bind_metric(_fresh(metric), b)
         for step, item in enumerate(tail):
             _feed(a, item)
             _feed(b, item)
-            if not settings.close(ma.scores(a)[20:], mb.scores(b)[20:]):
+            if not settings.close(ma.scores()[20:], mb.scores()[20:]):
                 raise MetricCheckError(f"seed {seed}, step {step} of an episode: scores inside the episode depend on "
                                        "the previous episode (a match crossed the boundary)")
 
@@ -268,29 +273,31 @@ def check_eviction(metric, settings: CheckSettings) -> None:
     """With a ``capacity``, the held instances keep the scores they have in the unbounded chain."""
     for seed, stream in _streams(settings):
         capped, twin = settings.chain(seed, settings.capacity), settings.chain(seed)
-        mc, mt = _fresh(metric), _fresh(metric)
+        mc, mt = bind_metric(_fresh(metric), capped), bind_metric(_fresh(metric), twin)
         for step, item in enumerate(stream):
             _feed(capped, item)
             _feed(twin, item)
-            sc = mc.scores(capped)
+            sc = mc.scores()
             _check_vector(f"seed {seed}, step {step} (capacity {settings.capacity})", capped, sc)
-            if not settings.close(sc, mt.scores(twin)[capped.start :]):
+            if not settings.close(sc, mt.scores()[capped.start :]):
                 raise MetricCheckError(f"seed {seed}, step {step}: with capacity {settings.capacity}, "
                                        "held scores differ from the unbounded chain's")
 
 
 def check_determinism(metric, settings: CheckSettings) -> None:
-    """Two clones fed the same stream agree bit for bit; a used metric handed a new chain starts over."""
+    """Two clones fed the same stream agree bit for bit; a metric bound to another chain before gives the same on a new one."""
     for seed, stream in _streams(settings):
         used = _fresh(metric)
         warm = settings.chain(seed + 1)
+        warm_state = bind_metric(used, warm)
         for item in settings.stream(np.random.default_rng(seed + 20_011), 50):
             _feed(warm, item)
-            used.sparse_scores(warm)
-        chain, m = settings.chain(seed), _fresh(metric)
+            warm_state.sparse_scores()
+        chain = settings.chain(seed)
+        m, again = bind_metric(_fresh(metric), chain), bind_metric(used, chain)
         for step, item in enumerate(stream):
             _feed(chain, item)
-            a, b = m.scores(chain), used.scores(chain)
+            a, b = m.scores(), again.scores()
             if not np.array_equal(a, b):
                 raise MetricCheckError(f"seed {seed}, step {step}: a metric that scored another chain first gives "
                                        "other scores than a fresh clone (state leaked between chains, or randomness)")
@@ -318,22 +325,23 @@ def check_top_k_matches_selection(metric, settings: CheckSettings) -> None:
     at 0, so that its shortcut answers from the first step; declining
     (``None``) is always allowed.
     """
-    if not isinstance(metric, TopKCapable):
+    if not isinstance(bind_metric(_fresh(metric), settings.chain(0)), TopKCapable):
         return
     for seed, stream in _streams(settings):
         for k, pool in ((2, "global"), (3, "per_action")):
-            chain, shortcut, dense = settings.chain(seed), _fresh(metric), _fresh(metric)
+            chain, shortcut = settings.chain(seed), _fresh(metric)
             if hasattr(shortcut, "top_k_after_candidates"):
                 shortcut.top_k_after_candidates = 0
+            shortcut, dense = bind_metric(shortcut, chain), bind_metric(_fresh(metric), chain)
             for step, item in enumerate(stream):
                 _feed(chain, item)
-                answer = shortcut.top_k(chain, k, pool)
-                want = _reference_top_k(chain, *dense.sparse_scores(chain), k, pool)
+                answer = shortcut.top_k(k, pool)
+                want = _reference_top_k(chain, *dense.sparse_scores(), k, pool)
                 if answer is None:
                     continue
                 got = [{(int(i), float(s)) for i, s in zip(*answer.members(a))} for a in range(chain.n_actions)]
                 if len(got) != len(want) or any(g != w and not _close_pairs(g, w, settings) for g, w in zip(got, want)):
-                    raise MetricCheckError(f"seed {seed}, step {step}: top_k(chain, {k}, {pool!r}) returned {got}, "
+                    raise MetricCheckError(f"seed {seed}, step {step}: top_k({k}, {pool!r}) returned {got}, "
                                            f"but the {k} best by (score, recency) are {want}")
 
 
@@ -352,20 +360,23 @@ def check_query_equals_twin_reference(metric, settings: CheckSettings) -> None:
     change.  (A metric that learns its units from the stream must have
     settled them by then.)
     """
-    if not callable(getattr(metric, "query", None)):
+    if not isinstance(metric, Bindable):
         return
     for seed, stream in _streams(settings):
         cut = 2 * len(stream) // 3
-        chain, m = settings.chain(seed), _fresh(metric)
+        chain = settings.chain(seed)
+        m = _fresh(metric).bind(chain)
+        if not callable(getattr(m, "query", None)):
+            return
         for item in stream[:cut]:
             _feed(chain, item)
-            m.sparse_scores(chain)
-        before = m.scores(chain)
-        query, episode = m.start_query(chain), []
+            m.sparse_scores()
+        before = m.scores()
+        query, episode = m.start_query(), []
         for step, (action, feats, reward) in enumerate(stream[cut:]):
             action = -1 if action is None or step == 0 else action
             episode = [(action, feats, reward)] if action == -1 else episode + [(action, feats, reward)]
-            pos, vals = m.query(chain, query, action, np.asarray(feats, dtype=chain.feature_dtype), reward)
+            pos, vals = m.query(query, action, np.asarray(feats, dtype=chain.feature_dtype), reward)
             got = np.zeros(len(chain))
             got[pos] = vals
             want = _fresh(metric).reference_scores(twin_chain(chain, episode))[: len(chain)]
@@ -373,7 +384,7 @@ def check_query_equals_twin_reference(metric, settings: CheckSettings) -> None:
                 bad = np.flatnonzero(~np.isclose(got, want, rtol=settings.rtol, atol=1e-12))
                 raise MetricCheckError(f"seed {seed}, rollout step {step}: the query differs from the twin chain's "
                                        f"reference at positions {bad[:5].tolist()}: {got[bad[:5]]} vs {want[bad[:5]]}")
-        if len(chain) != cut or not np.array_equal(m.scores(chain), before):
+        if len(chain) != cut or not np.array_equal(m.scores(), before):
             raise MetricCheckError(f"seed {seed}: answering queries changed the chain or the metric's scores")
 
 

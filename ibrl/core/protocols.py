@@ -532,20 +532,59 @@ class Validating(Protocol):
 
 
 @runtime_checkable
-class TopKCapable(Protocol):
-    """A metric with an exact shortcut to the neighbours of the newest instance.
+class Bindable(Protocol):
+    """A metric whose running state on a chain is a separate object (every :class:`ibrl.metrics.HistoryMetric`).
 
-    ``top_k(chain, k, pool)`` returns exactly the :class:`Neighbourhood`
-    that ``TopKSelector(k, pool).select(chain, *metric.sparse_scores(chain))``
+    ``bind(chain)`` returns that state, registered with the chain, which
+    calls its ``push()`` right after every append; the state answers
+    ``sparse_scores()`` and ``scores()`` (no arguments: the chain's newest
+    instance), as :meth:`Metric.sparse_scores` and :meth:`Metric.scores`
+    do.  :class:`ibrl.agents.InstanceAgent` binds its metric once, when it is
+    built; a metric without ``bind`` is asked with the chain instead.
+    """
+
+    def bind(self, chain: InstanceChain) -> Any:
+        """The metric's running state on ``chain``, kept current by the chain from now on."""
+        ...
+
+
+def bind_metric(metric: Any, chain: InstanceChain) -> Any:
+    """``metric.bind(chain)`` for a :class:`Bindable` metric, else a :class:`MetricOnChain` that asks the metric with the chain."""
+    return metric.bind(chain) if isinstance(metric, Bindable) else MetricOnChain(metric, chain)
+
+
+class MetricOnChain:
+    """The stand-in for a bound state of a metric that implements only :class:`Metric`: it asks the metric with the chain.
+
+    Such a metric keeps its own running state (it is asked after every
+    append); this gives callers one interface for both kinds.
+    """
+
+    def __init__(self, metric: Any, chain: InstanceChain):
+        self.metric, self.chain = metric, chain
+
+    def sparse_scores(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.metric.sparse_scores(self.chain)
+
+    def scores(self) -> np.ndarray:
+        return self.metric.scores(self.chain)
+
+
+@runtime_checkable
+class TopKCapable(Protocol):
+    """A bound metric state with an exact shortcut to the neighbours of the newest instance.
+
+    ``top_k(k, pool)`` returns exactly the :class:`Neighbourhood`
+    that ``TopKSelector(k, pool).select(chain, *state.sparse_scores())``
     returns (ids, scores, order, ties towards the most recent), or ``None``
-    to decline for this call (the agent then scores and selects).  Every
-    :class:`ibrl.metrics.HistoryMetric` has it (the default declines);
-    the hard-match metrics answer from a suffix index.  Used by
-    :class:`ibrl.agents.InstanceAgent` when its selector is
+    to decline for this call (the agent then scores and selects).  The
+    hard-match metrics' bound states have it
+    (:class:`ibrl.metrics.top_k_path.HardMatchState`: a suffix index).  Used
+    by :class:`ibrl.agents.InstanceAgent` when its selector is
     :class:`TopKRequesting`.
     """
 
-    def top_k(self, chain: InstanceChain, k: int, pool: str) -> Neighbourhood | None:
+    def top_k(self, k: int, pool: str) -> Neighbourhood | None:
         """The ``k`` nearest of ``pool`` (``"global"`` or ``"per_action"``), or ``None`` to decline."""
         ...
 

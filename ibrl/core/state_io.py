@@ -75,6 +75,7 @@ CORE_CLASSES: tuple[str, ...] = (
     "ibrl.core.encoders:_Part",
     "ibrl.core.protocols:Neighbourhood",
     "ibrl.core.protocols:PolicyContext",
+    "ibrl.core.protocols:MetricOnChain",
     "ibrl.core.arbiter:Arbiter",
     "ibrl.core.arbiter:Decision",
 )

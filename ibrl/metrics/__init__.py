@@ -8,8 +8,9 @@ same way.
 from __future__ import annotations
 
 from ibrl.core.registry import METRICS
-from ibrl.metrics.base import HistoryMetric
-from ibrl.metrics.hard_match import HardMatchMetric, NSMMetric, WNNMMetric
+from ibrl.metrics.base import HistoryMetric, HistoryQuery, HistoryState
+from ibrl.metrics.hard_match import HardMatchMetric, HardMatchScratch, NSMMetric, WNNMMetric
+from ibrl.metrics.top_k_path import HardMatchState
 from ibrl.metrics.kernel import HammingMetric, KernelMetric, RBFMetric
 from ibrl.metrics.window_kernel import WindowRBFMetric
 
@@ -27,7 +28,11 @@ def make_metric(name: str, **params):
 
 __all__ = [
     "HistoryMetric",
+    "HistoryState",
+    "HistoryQuery",
     "HardMatchMetric",
+    "HardMatchState",
+    "HardMatchScratch",
     "KernelMetric",
     "NSMMetric",
     "WNNMMetric",

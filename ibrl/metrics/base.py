@@ -10,7 +10,8 @@ with ``d_{t-1}[i-1]`` taken as 0 when ``i`` or ``t`` opens its episode.
 What a metric author writes
 ---------------------------
 Subclass :class:`HistoryMetric`; ``__init__`` only stores its arguments
-under their own names, and two methods are abstract:
+under their own names (the metric is its parameters: a *spec*, stateless
+and clone-safe), and two methods are abstract:
 
 * :meth:`HistoryMetric.advance` ``(chain, t, prev_ids, prev_scores) ->
   (ids, scores)``: one step of the recurrence, from ``d_{t-1}`` (the
@@ -19,21 +20,37 @@ under their own names, and two methods are abstract:
   ``d(i, t)`` the slow way, walking both histories back; the reference the
   fast path is checked against.
 
-Optional: :meth:`HistoryMetric.validate` (parameter checks, run at
-construction), :meth:`HistoryMetric.start_chain` (per-chain state),
+A metric whose step needs per-chain scratch (a hash index, buffers) returns
+it from :meth:`HistoryMetric.start_chain` and takes it as a fifth argument,
+``advance(chain, t, prev_ids, prev_scores, scratch)`` (the built-in hard-match
+metrics do; the base reads the signature once per class).  Optional:
+:meth:`HistoryMetric.validate` (parameter checks, run at construction),
 :meth:`HistoryMetric.scores_are_positive` (a speed hint) and
-:meth:`HistoryMetric.top_k` (an exact shortcut for the neighbours, which
-agents use when it answers) and :meth:`HistoryMetric.query_advance` (the
-recurrence for a rollout's instance against a frozen chain, read only:
-what ``agent.predict`` and evaluation use; the default walks the twin
-chain with ``reference_score``, correct but slow).
+:meth:`HistoryMetric.query_advance` (the recurrence for a rollout's instance
+against a frozen chain, read only: what ``agent.predict`` and evaluation use;
+the default walks the twin chain with ``reference_score``, correct but slow).
+
+Bound state
+-----------
+``state = metric.bind(chain)`` gives the metric's running state on one
+chain, a :class:`HistoryState`: ``d_t`` and ``d_{t-1}`` of the newest
+instance and the scratch.  Binding replays the instances the chain holds;
+from then on the chain pushes each new instance into it right after the
+append (:meth:`HistoryState.push`), so the state is always current: nothing
+catches up lazily and it cannot fall behind an evicting chain.  It answers
+``state.sparse_scores()``, ``state.scores()`` and, for a rollout, the
+read-only ``state.start_query()`` / ``state.query(...)`` (a
+:class:`HistoryQuery` reads the bound state as it is, frozen).  An agent
+owns its chain and its bound states, and its checkpoints store them.
+``metric.scores(chain)`` and ``metric.sparse_scores(chain)`` are short for
+``metric.bound_to(chain).scores()``: this metric's state bound to
+``chain``, bound on the first call (replaying the chain) and pushed by the
+chain from then on.
 
 What the base does
 ------------------
-* ``scores`` / ``sparse_scores``: brings the metric up to date lazily (every
-  instance appended since the last call goes through ``advance``, in order)
-  and keeps ``d_t`` and ``d_{t-1}``;
-* ``reference_scores``: the brute-force vector, from ``reference_score``;
+* the bound state (above) and ``reference_scores``: the brute-force vector,
+  from ``reference_score``;
 * the ``include_current`` switch.  ``True`` (default): the newest
   observation takes part in the match, ``d(i, t)`` as above.  ``False``: the
   paper's literal indices, ``d'(i, t) = d(i-1, t-1)`` (0 if ``i`` or ``t``
@@ -49,24 +66,32 @@ Eviction.  On a chain with a ``capacity``, the oldest instances leave the
 candidate set, but what was already folded into the running scores of the
 instances that remain is kept: a held instance's score equals its score in
 the same chain without a capacity.  That keeps eviction O(1) and makes the
-reference for an evicting chain "the reference on its unbounded twin".  It
-needs the metric to see each instance before the instance is evicted, which
-agents guarantee by calling the metric after every append; a metric that
-fell behind an evicting chain raises :class:`MetricStateError`.  A fresh
-metric handed a chain whose start was already evicted treats the held
-window as the whole history.
+reference for an evicting chain "the reference on its unbounded twin".  A
+state bound to the chain sees every instance before it is evicted; a state
+bound to a chain whose start was already evicted treats the held window as
+the whole history.
+
+A metric written before bound states, whose ``start_chain`` keeps per-chain
+attributes on ``self`` and whose ``advance`` takes four arguments (the
+kernel metrics, for now), still works: its bound state runs it on a private
+shallow copy of the metric (:attr:`HistoryState.worker`), so the spec is
+never written.
 """
 
 from __future__ import annotations
 
 import abc
+import copy
 import functools
+import inspect
 
 import numpy as np
 
 from ibrl.core.chain import twin_chain
 from ibrl.core.errors import ConfigError, MetricStateError
 from ibrl.core.params import Params
+from ibrl.core.protocols import MemoryAccounting
+from ibrl.core.state_io import state_class
 
 _EMPTY_IDS = np.empty(0, dtype=np.int64)
 _EMPTY_VALS = np.empty(0, dtype=np.float64)
@@ -147,22 +172,36 @@ def _validating(init):
     return __init__
 
 
+def _takes_scratch(advance) -> bool:
+    """Whether ``advance`` takes the fifth argument ``scratch`` (read once per class)."""
+    params = [p for p in inspect.signature(advance).parameters.values()
+              if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return len(params) >= 6  # self, chain, t, prev_ids, prev_scores, scratch
+
+
 class HistoryMetric(Params, metaclass=abc.ABCMeta):
     """Base class of history metrics: implement :meth:`advance` and :meth:`reference_score`.
 
-    It provides the :class:`~ibrl.core.Metric` protocol (``scores``,
-    ``sparse_scores``, ``reference_scores``, ``validate``,
-    ``include_current``) plus ``get_params``/``clone``/``repr`` from the
-    constructor's signature.  A metric keeps incremental state for one chain
-    at a time; handed another chain (or one that was cleared), it starts
-    over, calling :meth:`start_chain` first.
+    A metric is its parameters (``get_params``/``clone``/``repr`` from the
+    constructor's signature); its running state on a chain is the
+    :class:`HistoryState` that :meth:`bind` returns.  It provides the
+    :class:`~ibrl.core.Metric` protocol (``scores``, ``sparse_scores``,
+    ``reference_scores``, ``validate``, ``include_current``) and
+    :meth:`bind`.
     """
+
+    #: Whether :meth:`advance` takes the scratch from :meth:`start_chain` (set per class from its signature).
+    _advance_takes_scratch: bool = False
+    #: Whether the bound state runs the metric on a private copy (a metric keeping per-chain attributes on ``self``).
+    _runs_on_copy: bool = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         init = cls.__dict__.get("__init__")
         if init is not None and not getattr(init, "_validates_after", False):
             cls.__init__ = _validating(init)
+        cls._advance_takes_scratch = _takes_scratch(cls.advance)
+        cls._runs_on_copy = not cls._advance_takes_scratch and cls.start_chain is not HistoryMetric.start_chain
 
     def __init__(self) -> None:
         """No parameters; subclasses store theirs (scikit-learn style) and are validated after."""
@@ -173,7 +212,8 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
     #: does not gets this default.
     include_current: bool = True
 
-    _uid: int | None = None  # the chain the incremental state belongs to (None: no chain yet)
+    #: The class of the bound state :meth:`bind` returns.
+    state_type: type = None  # HistoryState, set below
 
     # ------------------------------------------------------------ contract
     def validate(self) -> None:
@@ -185,14 +225,18 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         """
         _check_flag(self, "include_current")
 
-    def start_chain(self, chain) -> None:
-        """Drop per-chain state before the first :meth:`advance` on ``chain``; default: nothing.
+    def start_chain(self, chain):
+        """The per-chain scratch :meth:`advance` needs on ``chain`` (an index, buffers), or None; default None.
 
-        Override it to allocate scratch buffers or indexes, or to check the
-        parameters against the chain (raise ConfigError naming the
-        parameter).  ``chain.start`` may be > 0 (a window of an evicting
-        chain); the first ``advance`` is then at ``t = chain.start``.
+        Called once per bound state, before the first :meth:`advance`.
+        Return any object (for checkpoints: plain data or a class decorated
+        with :func:`ibrl.core.state_io.state_class`); it comes back as
+        ``advance``'s fifth argument.  Check the parameters against the
+        chain here (raise ConfigError naming the parameter).  ``chain.start``
+        may be > 0 (a window of an evicting chain); the first ``advance`` is
+        then at ``t = chain.start``.
         """
+        return None
 
     @abc.abstractmethod
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -202,8 +246,9 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         ----------
         chain:
             The chain; instance ``t`` is held and so are the candidates
-            ``chain.start .. t - 1``.  Newer instances may be held too (the
-            metric catches up lazily): never read past ``t``.  Read only.
+            ``chain.start .. t - 1``.  Newer instances may be held too (a
+            state bound to a chain that already held instances replays
+            them): never read past ``t``.  Read only.
         t:
             Time id of the instance being added, ``chain.start <= t <= chain.newest``.
             Ids increase by 1 from one call to the next.
@@ -211,6 +256,9 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
             What the previous call returned (``d_{t-1}``; empty arrays on
             the first call for a chain).  Ids below ``chain.start`` may be
             among them (they were evicted since): skip them.
+        scratch:
+            (Only if the signature names a fifth argument.)  What
+            :meth:`start_chain` returned for this bound state; update it in place.
 
         Returns
         -------
@@ -222,9 +270,9 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
             with no carry when ``i`` or ``t`` opens an episode
             (``chain.is_episode_start``).
 
-        The base keeps the returned arrays as ``d_t`` and hands them back as
-        ``prev_ids``/``prev_scores`` on the next call; do not modify them
-        afterwards.
+        The bound state keeps the returned arrays as ``d_t`` and hands them
+        back as ``prev_ids``/``prev_scores`` on the next call; do not modify
+        them afterwards.
         """
 
     @abc.abstractmethod
@@ -245,20 +293,22 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         """
         return False
 
-    def top_k(self, chain, k: int, pool: str):
-        """Optional capability: the neighbours of the newest instance without the score vector, or None.
+    def bind(self, chain) -> "HistoryState":
+        """This metric's running state on ``chain``, kept current by the chain from now on (see :class:`HistoryState`).
 
-        Must return exactly what ``TopKSelector(k, pool).select(chain,
-        *self.sparse_scores(chain))`` returns (the same
-        :class:`~ibrl.core.protocols.Neighbourhood`: ids, scores and their
-        order, ties towards the most recent), or None to decline, in which
-        case the caller takes the dense path.  Declining must depend only on
-        the parameters and the chain's settings, so that a run never mixes
-        the two paths.  ``pool`` is ``"global"`` or ``"per_action"``, ``k >=
-        1``.  Default: None (no shortcut).  :class:`InstanceAgent` calls it
-        after every append when its selector is a plain ``TopKSelector``.
+        Replays the instances ``chain`` holds (O(chain)), then registers
+        with the chain, which pushes every later append into it.  Raises
+        ConfigError (from :meth:`start_chain`) if the parameters do not fit
+        the chain.
         """
-        return None
+        return self.state_type(self, chain)
+
+    def bound_to(self, chain, attach: bool = True) -> "HistoryState":
+        """This metric's state bound to ``chain``; if it has none, one bound now (``attach=False``: a throw-away one, not registered)."""
+        for state in chain.bound_states:
+            if state.metric is self:
+                return state
+        return self.state_type(self, chain, attach=attach)
 
     # ------------------------------------------------------------ queries
     #: Instances of the rollout's episode a :class:`HistoryQuery` keeps (None: all; the fallback needs them).
@@ -269,57 +319,22 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         return True
 
     def start_query(self, chain) -> HistoryQuery:
-        """A fresh :class:`HistoryQuery` against ``chain`` as it is now (its memory frozen for the query)."""
-        return HistoryQuery(chain, self.query_keeps)
+        """A fresh :class:`HistoryQuery` against ``chain`` as it is now (see :meth:`HistoryState.start_query`)."""
+        return self.bound_to(chain).start_query()
 
     def query(self, chain, query: HistoryQuery, action: int, features: np.ndarray,
               reward: float) -> tuple[np.ndarray, np.ndarray]:
-        """The scores of a rollout's new instance against the frozen ``chain``: ``(positions, scores)`` as :meth:`sparse_scores`.
-
-        ``(action, features, reward)`` is the rollout's newest instance
-        (action -1 opens an episode, and its reward counts as 0, as the
-        chain stores it; ``features`` as the chain stores them).
-        Its candidates are every instance ``chain`` held when ``query`` was
-        made (positions ``0 .. len(chain) - 1``, the newest included); the
-        rollout's own instances never are.  The scores are, by definition,
-        what :meth:`reference_scores` gives for the newest instance of
-        :func:`twin_chain` ``(chain, episode so far)``, restricted to the
-        chain's time ids.  Nothing of the metric or the chain changes: the
-        rollout's side of the recurrence lives in ``query``.
-
-        Raises
-        ------
-        MetricStateError
-            If ``chain`` changed since ``query`` was made, or the query's
-            first instance does not open an episode.
-        """
-        if query.uid != chain.uid or query.end != chain.end:
-            raise MetricStateError(f"{type(self).__name__}.query: the chain changed since the query was started "
-                                   "(start a new one)")
-        query.push(action, features, 0.0 if action == -1 else reward)  # an episode opens with reward 0, as stored
-        query.cur_ids, query.cur_vals = self.query_advance(chain, query, query.prev_ids, query.prev_vals)
-        if self.include_current:
-            ids, vals = query.cur_ids, query.cur_vals
-        elif action == -1 or query.prev_ids.shape[0] == 0:  # d'(i, t) = d(i-1, t-1): nothing when t opens
-            ids, vals = _EMPTY_IDS, _EMPTY_VALS
-        else:
-            ids, vals = query.prev_ids + 1, query.prev_vals
-            inside = ids < chain.end
-            ids, vals = ids[inside], vals[inside]
-            keep = chain.actions_buf[chain.slot_of(ids)] != -1
-            ids, vals = ids[keep], vals[keep]
-        if not self.scores_are_positive():
-            nz = vals > 0
-            if not nz.all():
-                ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        """:meth:`HistoryState.query` on this metric's state bound to ``chain`` (see :meth:`bound_to`)."""
+        return self.bound_to(chain).query(query, action, features, reward)
 
     def query_advance(self, chain, query: HistoryQuery, prev_ids: np.ndarray,
-                      prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      prev_scores: np.ndarray, scratch=None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`advance` for a query: ``d_{q,t}`` over the chain's held time ids from ``d_{q,t-1}``, read only.
 
         ``query.newest`` is the query instance, ``query.t`` its time id in
-        the twin chain.  Returns ``(ids, scores)`` as :meth:`advance` does
+        the twin chain; ``scratch`` is the bound state's, current with the
+        chain (passed only to a metric whose ``advance`` takes it; read it,
+        never write it).  Returns ``(ids, scores)`` as :meth:`advance` does
         (ids ascending in ``chain.start .. chain.end - 1``).  The built-in
         metrics override it with their fast recurrence; this default builds
         the twin chain and calls :meth:`reference_score` for every
@@ -329,71 +344,22 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         ids = chain.time_ids()
         return ids, np.array([self.reference_score(twin, int(i), twin.newest) for i in ids], dtype=np.float64)
 
-    # ------------------------------------------------------------ fast path
-    def _restart(self, chain) -> None:
-        self._uid = chain.uid
-        self._t = chain.start - 1
-        self._seen_any = False
-        self._cur_ids, self._cur_vals = _EMPTY_IDS, _EMPTY_VALS
-        self._prev_ids, self._prev_vals = _EMPTY_IDS, _EMPTY_VALS
-        self.start_chain(chain)
-
-    def _sync(self, chain) -> None:
-        if self._uid != chain.uid or self._t >= chain.end:
-            self._restart(chain)
-        if self._t == chain.newest:
-            return
-        if chain.capacity is not None and self._seen_any:
-            # The next step needs candidates down to (t+1) + 1 - capacity.
-            oldest_needed = max(0, self._t + 2 - chain.capacity)
-            if chain.start > oldest_needed:
-                raise MetricStateError(
-                    f"{type(self).__name__}: fell behind an evicting chain (last saw time id {self._t}, "
-                    f"chain now holds {chain.start}..{chain.newest}); call scores()/sparse_scores() "
-                    "after every append, or use a fresh metric"
-                )
-        advance = self.advance
-        for u in range(self._t + 1, chain.end):
-            self._prev_ids, self._prev_vals = self._cur_ids, self._cur_vals
-            self._cur_ids, self._cur_vals = advance(chain, u, self._prev_ids, self._prev_vals)
-            self._t = u
-        self._seen_any = True
-
+    # ------------------------------------------------------------ one-off reads
     def sparse_scores(self, chain) -> tuple[np.ndarray, np.ndarray]:
-        """``(positions, scores)``: the non-zero entries of :meth:`scores`, positions ascending (int64, float64)."""
-        if len(chain) == 0:
-            return _EMPTY_IDS, _EMPTY_VALS
-        self._sync(chain)
-        if self.include_current:
-            ids, vals = self._cur_ids, self._cur_vals
-        else:
-            ids, vals = self._shifted(chain)
-        if not self.scores_are_positive():
-            nz = vals > 0
-            if not nz.all():
-                ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        """``(positions, scores)``: the non-zero entries of :meth:`scores`, positions ascending (int64, float64).
 
-    def _shifted(self, chain) -> tuple[np.ndarray, np.ndarray]:
-        """``d'(i, t) = d_{t-1}(i-1)``, zero where ``i`` or ``t`` opens an episode."""
-        t = chain.newest
-        if chain.actions_buf[chain.slot_of(t)] == -1 or len(self._prev_ids) == 0:
-            return _EMPTY_IDS, _EMPTY_VALS
-        ids = self._prev_ids + 1
-        keep = (ids >= chain.start) & (chain.actions_buf[chain.slot_of(ids)] != -1)
-        return ids[keep], self._prev_vals[keep]
+        From this metric's state bound to ``chain`` (bound now if it has none, see :meth:`bound_to`).
+        """
+        return self.bound_to(chain).sparse_scores()
 
     def scores(self, chain) -> np.ndarray:
         """Dense float64 vector of length ``len(chain) - 1``: entry ``j`` is ``d(chain.start + j, newest)``.
 
-        Raises :class:`MetricStateError` if the metric fell behind an
-        evicting chain, :class:`ConfigError` (from :meth:`start_chain`) if
-        its parameters do not fit the chain.
+        From this metric's state bound to ``chain`` (bound now if it has
+        none, see :meth:`bound_to`).  Raises :class:`ConfigError` (from
+        :meth:`start_chain`) if the parameters do not fit the chain.
         """
-        out = np.zeros(max(len(chain) - 1, 0), dtype=np.float64)
-        pos, vals = self.sparse_scores(chain)
-        out[pos] = vals
-        return out
+        return self.bound_to(chain).scores()
 
     # ------------------------------------------------------------- reference
     def reference_scores(self, chain) -> np.ndarray:
@@ -407,5 +373,199 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
                 out[j] = self.reference_score(chain, i - 1, t - 1)
         return out
 
+    # ------------------------------------------------------------- files written before bound states
+    def pop_legacy_state(self) -> dict:
+        """The running state a metric saved before bound states carried in its private attributes, removed from it.
+
+        For an agent loading such a file: it turns them into its bound
+        state (:meth:`HistoryState.from_legacy`), and the spec keeps only
+        its parameters.  Empty for a metric saved since.
+        """
+        return {name: self.__dict__.pop(name) for name in [n for n in self.__dict__ if n.startswith("_")]}
+
 
 HistoryMetric.__init__ = _validating(HistoryMetric.__init__)
+
+
+@state_class
+class HistoryState:
+    """A history metric bound to one chain: ``d_t`` and ``d_{t-1}`` of the newest instance, pushed on each append.
+
+    Made by :meth:`HistoryMetric.bind`.  The chain calls :meth:`push` right
+    after every append (:attr:`ibrl.core.InstanceChain.bound_states`), so the
+    state always describes the chain's newest instance.  Attributes:
+    ``metric`` (the spec), ``chain``, ``t`` (the newest time id taken in),
+    ``cur_ids``/``cur_vals`` (``d_t``), ``prev_ids``/``prev_vals``
+    (``d_{t-1}``), ``scratch`` (what the metric's ``start_chain`` returned)
+    and ``worker`` (the metric itself, or the private copy a metric that
+    keeps per-chain attributes runs on).
+    """
+
+    def __init__(self, metric: HistoryMetric, chain, attach: bool = True):
+        self.metric = metric
+        self.chain = chain
+        self.worker = copy.copy(metric) if metric._runs_on_copy else metric
+        self.t = chain.start - 1
+        self.cur_ids, self.cur_vals = _EMPTY_IDS, _EMPTY_VALS
+        self.prev_ids, self.prev_vals = _EMPTY_IDS, _EMPTY_VALS
+        self.scratch = self.worker.start_chain(chain)
+        self._resolve()
+        self._replay()
+        if attach:
+            chain.bound_states.append(self)
+
+    def _resolve(self) -> None:
+        """The step's callables, derived from the metric (never saved)."""
+        worker = self.worker
+        self._extra = (self.scratch,) if worker._advance_takes_scratch else ()
+        self._advance = worker.advance
+        self._positive = worker.scores_are_positive()
+
+    def _replay(self) -> None:
+        for _ in range(self.t + 1, self.chain.end):
+            self.push()
+
+    def __getstate__(self) -> dict:
+        return {name: value for name, value in self.__dict__.items() if name not in ("_extra", "_advance", "_positive")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._resolve()
+
+    def push(self) -> None:
+        """Take in the chain's next instance (time id ``t + 1``); the chain calls it after each append."""
+        u = self.t + 1
+        self.prev_ids, self.prev_vals = prev_ids, prev_vals = self.cur_ids, self.cur_vals
+        self.cur_ids, self.cur_vals = self._advance(self.chain, u, prev_ids, prev_vals, *self._extra)
+        self.t = u
+
+    def sparse_scores(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions, scores)`` of the newest instance: the non-zero entries of :meth:`scores`, positions ascending."""
+        chain = self.chain
+        if chain.end == chain.start:
+            return _EMPTY_IDS, _EMPTY_VALS
+        if self.worker.include_current:
+            ids, vals = self.cur_ids, self.cur_vals
+        else:
+            ids, vals = self._shifted()
+        if not self._positive:
+            nz = vals > 0
+            if not nz.all():
+                ids, vals = ids[nz], vals[nz]
+        return (ids - chain.start if chain.start else ids), vals
+
+    def _shifted(self) -> tuple[np.ndarray, np.ndarray]:
+        """``d'(i, t) = d_{t-1}(i-1)``, zero where ``i`` or ``t`` opens an episode."""
+        chain = self.chain
+        if chain.actions_buf[chain.slot_of(chain.newest)] == -1 or len(self.prev_ids) == 0:
+            return _EMPTY_IDS, _EMPTY_VALS
+        ids = self.prev_ids + 1
+        keep = (ids >= chain.start) & (chain.actions_buf[chain.slot_of(ids)] != -1)
+        return ids[keep], self.prev_vals[keep]
+
+    def scores(self) -> np.ndarray:
+        """Dense float64 vector of length ``len(chain) - 1``: entry ``j`` is ``d(chain.start + j, newest)``."""
+        out = np.zeros(max(len(self.chain) - 1, 0), dtype=np.float64)
+        pos, vals = self.sparse_scores()
+        out[pos] = vals
+        return out
+
+    def nbytes(self) -> int:
+        """Bytes of numpy state the metric keeps for this chain (what its ``nbytes()`` reports, on the private copy it runs on)."""
+        return self.worker.nbytes() if self.metric._runs_on_copy and isinstance(self.worker, MemoryAccounting) else 0
+
+    def unbind(self) -> None:
+        """Stop taking in the chain's appends (the state then describes the chain as it was)."""
+        self.chain.bound_states[:] = [s for s in self.chain.bound_states if s is not self]
+
+    # ------------------------------------------------------------ queries
+    def start_query(self) -> HistoryQuery:
+        """A fresh :class:`HistoryQuery` against the chain as it is now (its memory frozen for the query)."""
+        return HistoryQuery(self.chain, self.worker.query_keeps)
+
+    def query(self, query: HistoryQuery, action: int, features: np.ndarray, reward: float) -> tuple[np.ndarray, np.ndarray]:
+        """The scores of a rollout's new instance against the frozen chain: ``(positions, scores)`` as :meth:`sparse_scores`.
+
+        ``(action, features, reward)`` is the rollout's newest instance
+        (action -1 opens an episode, and its reward counts as 0, as the
+        chain stores it; ``features`` as the chain stores them).
+        Its candidates are every instance the chain held when ``query`` was
+        made (positions ``0 .. len(chain) - 1``, the newest included); the
+        rollout's own instances never are.  The scores are, by definition,
+        what :meth:`HistoryMetric.reference_scores` gives for the newest
+        instance of :func:`~ibrl.core.chain.twin_chain` ``(chain, episode so
+        far)``, restricted to the chain's time ids.  Nothing of the state or
+        the chain changes: the rollout's side of the recurrence lives in ``query``.
+
+        Raises
+        ------
+        MetricStateError
+            If the chain changed since ``query`` was made, or the query's
+            first instance does not open an episode.
+        """
+        chain, worker = self.chain, self.worker
+        if query.uid != chain.uid or query.end != chain.end:
+            raise MetricStateError(f"{type(worker).__name__}.query: the chain changed since the query was started "
+                                   "(start a new one)")
+        query.push(action, features, 0.0 if action == -1 else reward)  # an episode opens with reward 0, as stored
+        extra = (self._query_scratch(),) if worker._advance_takes_scratch else ()
+        query.cur_ids, query.cur_vals = worker.query_advance(chain, query, query.prev_ids, query.prev_vals, *extra)
+        if worker.include_current:
+            ids, vals = query.cur_ids, query.cur_vals
+        elif action == -1 or query.prev_ids.shape[0] == 0:  # d'(i, t) = d(i-1, t-1): nothing when t opens
+            ids, vals = _EMPTY_IDS, _EMPTY_VALS
+        else:
+            ids, vals = query.prev_ids + 1, query.prev_vals
+            inside = ids < chain.end
+            ids, vals = ids[inside], vals[inside]
+            keep = chain.actions_buf[chain.slot_of(ids)] != -1
+            ids, vals = ids[keep], vals[keep]
+        if not self._positive:
+            nz = vals > 0
+            if not nz.all():
+                ids, vals = ids[nz], vals[nz]
+        return (ids - chain.start if chain.start else ids), vals
+
+    def _query_scratch(self):
+        """The scratch a query reads (the step path's; a subclass may keep another when the step path has none)."""
+        return self.scratch
+
+    # ------------------------------------------------------------ files written before bound states
+    @classmethod
+    def from_legacy(cls, metric: HistoryMetric, chain, legacy: dict) -> "HistoryState":
+        """The bound state of an agent saved before bound states, from its metric's private attributes ``legacy``.
+
+        Registered with ``chain``.  The running state is taken over where it
+        describes the chain's newest instance (exact, also for an evicting
+        chain); otherwise the state is rebuilt by replaying the chain
+        (deterministic, and exact for a chain that never evicted).
+        """
+        state = cls.__new__(cls)
+        state.metric, state.chain, state.t, state.worker, state.scratch = metric, chain, chain.newest, metric, None
+        state.cur_ids, state.cur_vals = state.prev_ids, state.prev_vals = _EMPTY_IDS, _EMPTY_VALS
+        if not state._take_legacy(legacy):
+            return metric.bind(chain)
+        state._resolve()
+        chain.bound_states.append(state)
+        return state
+
+    def _legacy_dense_current(self, legacy: dict) -> bool:
+        """Whether a legacy metric's dense state describes the chain's newest instance; if so, takes ``d_t`` and ``d_{t-1}``."""
+        if legacy.get("_uid") != self.chain.uid or legacy.get("_t") != self.chain.newest:
+            return False
+        self.cur_ids, self.cur_vals = legacy.get("_cur_ids", _EMPTY_IDS), legacy.get("_cur_vals", _EMPTY_VALS)
+        self.prev_ids, self.prev_vals = legacy.get("_prev_ids", _EMPTY_IDS), legacy.get("_prev_vals", _EMPTY_VALS)
+        return True
+
+    def _take_legacy(self, legacy: dict) -> bool:
+        """Take over a legacy metric's running state; False if it does not describe the chain as it is."""
+        if not self._legacy_dense_current(legacy):
+            return False
+        if self.metric._runs_on_copy:  # its per-chain attributes go to the private copy, as they were
+            self.worker = copy.copy(self.metric)
+            skip = ("_uid", "_t", "_seen_any", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals")
+            self.worker.__dict__.update({k: v for k, v in legacy.items() if k not in skip})
+        return True
+
+
+HistoryMetric.state_type = HistoryState

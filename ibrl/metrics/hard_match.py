@@ -32,7 +32,8 @@ import numpy as np
 from ibrl.core.errors import ConfigError
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.float_features import warn_if_float_features
-from ibrl.metrics.top_k_path import TopKPath
+from ibrl.core.state_io import state_class
+from ibrl.metrics.top_k_path import HardMatchState, TopKPath
 
 
 class HardMatchMetric(TopKPath, HistoryMetric):
@@ -40,11 +41,12 @@ class HardMatchMetric(TopKPath, HistoryMetric):
 
     :meth:`advance` and :meth:`reference_score` are written here once, from
     the key and ``w`` (fast) and from their plain pair versions (reference).
+    Bound to a chain (:meth:`bind`), it is a
+    :class:`~ibrl.metrics.top_k_path.HardMatchState`: the dense step's
+    :class:`HardMatchScratch` and the top-K path's index.
     """
 
-    #: Before the first chain: nothing indexed (start_chain gives each chain its own index and scores).
-    _index: Mapping = MappingProxyType({})
-    _dense: np.ndarray = _EMPTY_VALS
+    state_type = HardMatchState
 
     @abc.abstractmethod
     def key(self, chain, slot: int):
@@ -55,8 +57,11 @@ class HardMatchMetric(TopKPath, HistoryMetric):
         """
 
     @abc.abstractmethod
-    def weights(self, chain, cand_slots: np.ndarray, slot: int):
-        """``w(i, t)`` for the candidates in ``cand_slots`` (all with the key of ``slot``): a scalar or float64 array."""
+    def weights(self, chain, cand_slots: np.ndarray, slot: int, scratch):
+        """``w(i, t)`` for the candidates in ``cand_slots`` (all with the key of ``slot``): a scalar or float64 array.
+
+        ``scratch`` is the bound state's :class:`HardMatchScratch` (what :meth:`start_chain` made).
+        """
 
     def instance_key(self, chain, action: int, features: np.ndarray, reward: float):
         """The key of any instance ``(action, features, reward)``, stored or not (a rollout's): what :meth:`key` returns for a slot holding it.
@@ -105,60 +110,24 @@ class HardMatchMetric(TopKPath, HistoryMetric):
         same_action = ai == at if self.match_action else (ai == -1) == (at == -1)
         return same_action and (not self.match_reward or chain.rewards_buf[si] == chain.rewards_buf[st])
 
-    def start_chain(self, chain) -> None:
+    def start_chain(self, chain) -> "HardMatchScratch":
         warn_if_float_features(self, chain)
-        self._index: dict = {}
-        self._dense = np.zeros(chain.physical_size, dtype=np.float64)
-        self._since_sweep = 0
+        return HardMatchScratch(chain.physical_size)
 
-    def __getstate__(self) -> dict:
-        # Compact for state files (and deepcopies): the index as arrays (its keys column by column, each
-        # key's id count, the ids in key order) instead of a growth buffer per key, and the dense scores
-        # as their nonzero entries.  __setstate__ rebuilds both exactly.
-        state = dict(self.__dict__)
-        state.pop("_query_cache", None)  # a cache of queries, rebuilt from the chain when needed
-        index = state.get("_index")
-        if index is not None:
-            counts = np.array([n for _, n in index.values()], dtype=np.int64)
-            ids = np.concatenate([buf[:n] for buf, n in index.values()]) if index else np.empty(0, dtype=np.int64)
-            state["_index"] = {"keys": _pack_keys(list(index)), "counts": _narrow(counts), "ids": _narrow(ids)}
-        dense = state.get("_dense")
-        if dense is not None:
-            slots = np.flatnonzero(dense)
-            state["_dense"] = {"size": dense.shape[0], "slots": slots, "values": dense[slots]}
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        state = dict(state)
-        top = state.get("_top_k_state")
-        if top is not None and "weight" not in top:
-            # written before the state kept its weights: rebuilt from the chain at the next top_k (same answers)
-            del state["_top_k_state"]
-        packed = state.get("_index")
-        if packed is not None:
-            counts = packed["counts"].astype(np.int64)
-            ids = packed["ids"].astype(np.int64)
-            ends = np.cumsum(counts).tolist()
-            state["_index"] = {key: [ids[end - n:end].copy(), n]
-                               for key, n, end in zip(_unpack_keys(packed["keys"]), counts.tolist(), ends)}
-        sparse = state.get("_dense")
-        if sparse is not None:
-            dense = np.zeros(int(sparse["size"]), dtype=np.float64)
-            dense[sparse["slots"]] = sparse["values"]
-            state["_dense"] = dense
-        self.__dict__.update(state)
-
-    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
+                scratch: "HardMatchScratch") -> tuple[np.ndarray, np.ndarray]:
         floor = chain.start
-        if self._dense.shape[0] < chain.physical_size:
+        dense = scratch.dense
+        if dense.shape[0] < chain.physical_size:
             grown = np.zeros(chain.physical_size, dtype=np.float64)
-            grown[: self._dense.shape[0]] = self._dense
-            self._dense = grown
+            grown[: dense.shape[0]] = dense
+            scratch.dense = dense = grown
         s_t = chain.slot_of(t)
         key = self.key(chain, s_t)
-        entry = self._index.get(key)
+        index = scratch.index
+        entry = index.get(key)
         if entry is None:
-            entry = self._index[key] = [np.empty(4, dtype=np.int64), 0]
+            entry = index[key] = [np.empty(4, dtype=np.int64), 0]
             cand = _EMPTY_IDS
         else:
             cand = entry[0][: entry[1]]
@@ -169,23 +138,23 @@ class HardMatchMetric(TopKPath, HistoryMetric):
                 cand = entry[0][: entry[1]]
         if cand.shape[0]:
             cand_slots = chain.slot_of(cand)
-            w = self.weights(chain, cand_slots, s_t)
+            w = self.weights(chain, cand_slots, s_t, scratch)
             if chain.actions_buf[s_t] != -1:
-                vals = self._dense[chain.slot_of(cand - 1)] + w
+                vals = dense[chain.slot_of(cand - 1)] + w
             else:
                 vals = np.broadcast_to(np.asarray(w, dtype=np.float64), cand.shape).copy()
             if prev_ids.shape[0]:
-                self._dense[chain.slot_of(prev_ids)] = 0.0
-            self._dense[cand_slots] = vals
+                dense[chain.slot_of(prev_ids)] = 0.0
+            dense[cand_slots] = vals
         else:
             if prev_ids.shape[0]:
-                self._dense[chain.slot_of(prev_ids)] = 0.0
+                dense[chain.slot_of(prev_ids)] = 0.0
             vals = _EMPTY_VALS
         _append_id(entry, t)
         if chain.capacity is not None:
-            self._since_sweep += 1
-            if self._since_sweep >= chain.capacity:
-                self._sweep(chain.start)
+            scratch.since_sweep += 1
+            if scratch.since_sweep >= chain.capacity:
+                scratch.sweep(chain.start)
         # cand views index memory that later appends never overwrite (they write past n)
         return cand, vals
 
@@ -195,13 +164,12 @@ class HardMatchMetric(TopKPath, HistoryMetric):
     def uses_rewards(self) -> bool:
         return bool(self.match_reward)
 
-    def query_advance(self, chain, query, prev_ids, prev_scores):
-        """The step's recurrence for a rollout instance: its key's candidates from the hash index (read, never written)."""
+    def query_advance(self, chain, query, prev_ids, prev_scores, scratch=None):
+        """The step's recurrence for a rollout instance: its key's candidates from the hash index of ``scratch`` (read, never written)."""
         if type(self).instance_key is HardMatchMetric.instance_key:
             return super().query_advance(chain, query, prev_ids, prev_scores)
         action, features, reward = query.newest
-        index = self._query_index(chain)
-        entry = index.get(self.instance_key(chain, action, features, reward))
+        entry = scratch.index.get(self.instance_key(chain, action, features, reward))
         if entry is None:
             return _EMPTY_IDS, _EMPTY_VALS
         cand = entry[0][: entry[1]]
@@ -219,42 +187,25 @@ class HardMatchMetric(TopKPath, HistoryMetric):
             carried[hit] = prev_scores[at[hit]]
         return cand, carried + w
 
-    def _query_index(self, chain) -> dict:
-        """key -> ``[time ids, count]`` over ``chain``'s held instances: the step path's index when it is current.
+    def index_scratch(self, chain, cached: "HardMatchScratch | None" = None) -> "HardMatchScratch":
+        """A :class:`HardMatchScratch` holding only the hash index of ``chain``'s held instances (what queries read).
 
-        Once the top-K path took over, the step path keeps no hash index;
-        one is then built from the chain and cached, outside the state
-        files: in full the first time (O(chain)), then extended by the
-        instances appended since (an evicting chain's is rebuilt, so it
+        For a bound state whose top-K path took over (it keeps no hash
+        index): O(chain) the first time.  ``cached``, one made for the same
+        chain earlier, is extended by the instances appended since (on a
+        chain without a capacity; an evicting chain's is rebuilt, so it
         stays bounded).
         """
-        if self.__dict__.get("_uid") == chain.uid and self._t == chain.newest and "_index" in self.__dict__:
-            return self._index
-        self._start_keys(chain)  # what key() reads (wnnm: the global features), the same values for this chain
-        cached = self.__dict__.get("_query_cache")
-        if cached is not None and cached[0] == chain.uid and cached[1] == chain.end:
-            return cached[2]
-        extend = cached is not None and cached[0] == chain.uid and cached[1] < chain.end and chain.capacity is None
-        index = cached[2] if extend else {}
-        for u in range(cached[1] if extend else chain.start, chain.end):
+        extend = cached is not None and cached.end < chain.end and chain.capacity is None
+        scratch = cached if extend else HardMatchScratch(0)
+        for u in range(cached.end if extend else chain.start, chain.end):
             key = self.key(chain, chain.slot_of(u))
-            entry = index.get(key)
+            entry = scratch.index.get(key)
             if entry is None:
-                entry = index[key] = [np.empty(4, dtype=np.int64), 0]
+                entry = scratch.index[key] = [np.empty(4, dtype=np.int64), 0]
             _append_id(entry, u)
-        self._query_cache = (chain.uid, chain.end, index)
-        return index
-
-    def _sweep(self, floor: int) -> None:
-        """Drop evicted ids from every key (amortised O(1) per step), so memory stays bounded."""
-        self._since_sweep = 0
-        for key in list(self._index):
-            buf, n = self._index[key]
-            lo = int(np.searchsorted(buf[:n], floor))
-            if lo == n:
-                del self._index[key]
-            elif lo:
-                self._index[key] = [buf[lo:n].copy(), n - lo]
+        scratch.end = chain.end
+        return scratch
 
     def reference_score(self, chain, i: int, t: int) -> float:
         total = 0.0
@@ -268,14 +219,81 @@ class HardMatchMetric(TopKPath, HistoryMetric):
             i, t = i - 1, t - 1
         return total
 
+
+@state_class
+class HardMatchScratch:
+    """The dense step's per-chain state: the hash index (key -> ``[time ids buffer, count]``) and ``d_{t-1}`` by slot.
+
+    ``dense`` is non-zero only on the previous step's candidates (the carry
+    is one gather); ``since_sweep`` counts steps since evicted ids were last
+    dropped from the index.  A metric may keep more here (wnnm: its packed
+    local features).  In state files the index is stored as arrays and
+    ``dense`` as its non-zero entries.
+    """
+
+    def __init__(self, size: int):
+        self.index: dict = {}
+        self.dense = np.zeros(size, dtype=np.float64)
+        self.since_sweep = 0
+        self.end = 0  # for a query's index (HardMatchMetric.index_scratch): the chain's end it covers
+
+    def sweep(self, floor: int) -> None:
+        """Drop evicted ids from every key (amortised O(1) per step), so memory stays bounded."""
+        self.since_sweep = 0
+        index = self.index
+        for key in list(index):
+            buf, n = index[key]
+            lo = int(np.searchsorted(buf[:n], floor))
+            if lo == n:
+                del index[key]
+            elif lo:
+                index[key] = [buf[lo:n].copy(), n - lo]
+
     def index_size(self) -> int:
         """Number of time ids held by the hash index (for memory accounting)."""
-        return sum(entry[1] for entry in self._index.values())
+        return sum(entry[1] for entry in self.index.values())
 
     def nbytes(self) -> int:
-        """Bytes of numpy state held by this metric (index buffers and scratch)."""
-        index = sum(entry[0].nbytes for entry in self._index.values())
-        return index + self._dense.nbytes + self.top_k_nbytes()
+        """Bytes of the index buffers and the scratch arrays."""
+        packed = self.__dict__.get("packed")
+        return (sum(entry[0].nbytes for entry in self.index.values()) + self.dense.nbytes
+                + (packed.nbytes if packed is not None else 0))
+
+    def __getstate__(self) -> dict:
+        # Compact for state files (and deepcopies): the index as arrays (its keys column by column, each
+        # key's id count, the ids in key order) instead of a growth buffer per key, and the dense scores
+        # as their nonzero entries.  __setstate__ rebuilds both exactly.
+        return {**self.__dict__, "index": pack_index(self.index), "dense": pack_dense(self.dense)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.index = unpack_index(state["index"])
+        self.dense = unpack_dense(state["dense"])
+
+
+def pack_index(index: dict) -> dict:
+    """A hash index as arrays (see :meth:`HardMatchScratch.__getstate__`)."""
+    counts = np.array([n for _, n in index.values()], dtype=np.int64)
+    ids = np.concatenate([buf[:n] for buf, n in index.values()]) if index else np.empty(0, dtype=np.int64)
+    return {"keys": _pack_keys(list(index)), "counts": _narrow(counts), "ids": _narrow(ids)}
+
+
+def unpack_index(packed: dict) -> dict:
+    counts = packed["counts"].astype(np.int64)
+    ids = packed["ids"].astype(np.int64)
+    ends = np.cumsum(counts).tolist()
+    return {key: [ids[end - n:end].copy(), n] for key, n, end in zip(_unpack_keys(packed["keys"]), counts.tolist(), ends)}
+
+
+def pack_dense(dense: np.ndarray) -> dict:
+    slots = np.flatnonzero(dense)
+    return {"size": dense.shape[0], "slots": slots, "values": dense[slots]}
+
+
+def unpack_dense(sparse: dict) -> np.ndarray:
+    dense = np.zeros(int(sparse["size"]), dtype=np.float64)
+    dense[sparse["slots"]] = sparse["values"]
+    return dense
 
 
 def _append_id(entry: list, t: int) -> None:
@@ -382,7 +400,7 @@ class NSMMetric(HardMatchMetric):
             return (action, features.tobytes())
         return (action, float(reward)) if self.match_reward else (action,)
 
-    def weights(self, chain, cand_slots, slot):
+    def weights(self, chain, cand_slots, slot, scratch):
         return 1.0
 
     def instance_weights(self, chain, cand_slots, features):
@@ -438,7 +456,9 @@ class WNNMMetric(HardMatchMetric):
     False) and ``include_current`` as for :class:`NSMMetric`.
     """
 
-    _resolved: tuple | None = None  # (chain uid, global feature indices) of the chain last checked
+    #: A memo of :meth:`_resolve` (a function of the parameters and the chain's settings, not running state):
+    #: (chain uid, global feature indices as an array and as a list).
+    _resolved: tuple | None = None
 
     def __init__(
         self,
@@ -505,44 +525,47 @@ class WNNMMetric(HardMatchMetric):
 
     def _resolve(self, chain) -> np.ndarray:
         """The global feature indices for ``chain`` (checked against it once per chain)."""
-        cached = self._resolved
-        if cached is not None and cached[0] == chain.uid:
-            return cached[1]
-        idx = np.asarray(self._global_indices(chain), dtype=np.int64)
-        self._resolved = (chain.uid, idx)
-        return idx
+        return self._resolved_for(chain)[1]
 
-    def start_chain(self, chain) -> None:
-        self._global = self._resolve(chain)
-        self._global_list = self._global.tolist()
-        n = chain.n_features
-        local = [f for f in range(n) if f not in set(self._global.tolist())]
+    def _resolved_for(self, chain) -> tuple:
+        cached = self._resolved
+        if cached is None or cached[0] != chain.uid:
+            idx = np.asarray(self._global_indices(chain), dtype=np.int64)
+            cached = self._resolved = (chain.uid, idx, idx.tolist())
+        return cached
+
+    def start_chain(self, chain) -> "HardMatchScratch":
+        scratch = super().start_chain(chain)
+        glob = self._resolve(chain).tolist()
+        local = [f for f in range(chain.n_features) if f not in set(glob)]
         levels = chain.feature_levels
         # With few integer codes, pack each instance's local features into one-hot bits of a
         # uint64: the number of equal local features is then popcount(bits_i & bits_t).
-        self._offsets = None
+        scratch.offsets = None
         if levels is not None and local and sum(levels[f] for f in local) <= 64:
             offsets, acc = [], 0
             for f in local:
                 offsets.append(acc)
                 acc += levels[f]
-            self._offsets = offsets
-            self._local = np.asarray(local, dtype=np.int64)
-            self._local_list = local
-            self._packed = np.zeros(chain.physical_size, dtype=np.uint64)
-            self._table = self.base_weight + self.local_weight * np.arange(len(local) + 1, dtype=np.float64)
-        super().start_chain(chain)
+            scratch.offsets = offsets
+            scratch.local_list = local
+            scratch.packed = np.zeros(chain.physical_size, dtype=np.uint64)
+            scratch.table = self.base_weight + self.local_weight * np.arange(len(local) + 1, dtype=np.float64)
+        return scratch
 
-    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self._offsets is not None:
-            if self._packed.shape[0] < chain.physical_size:
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
+                scratch: HardMatchScratch) -> tuple[np.ndarray, np.ndarray]:
+        offsets = scratch.offsets
+        if offsets is not None:
+            packed = scratch.packed
+            if packed.shape[0] < chain.physical_size:
                 grown = np.zeros(chain.physical_size, dtype=np.uint64)
-                grown[: self._packed.shape[0]] = self._packed
-                self._packed = grown
+                grown[: packed.shape[0]] = packed
+                scratch.packed = packed = grown
             s_t = chain.slot_of(t)
             row = chain.features_buf[s_t].tolist()  # one call; Python indexing beats fancy indexing here
-            self._packed[s_t] = sum(1 << (o + row[f]) for o, f in zip(self._offsets, self._local_list))
-        return super().advance(chain, t, prev_ids, prev_scores)
+            packed[s_t] = sum(1 << (o + row[f]) for o, f in zip(offsets, scratch.local_list))
+        return super().advance(chain, t, prev_ids, prev_scores, scratch)
 
     def uniform_weight(self, chain) -> float | None:
         """``base_weight`` when no local feature can add to it (the chain has none, or ``local_weight == 0``), else None."""
@@ -557,25 +580,21 @@ class WNNMMetric(HardMatchMetric):
         table = self.base_weight + self.local_weight * np.arange(len(local) + 1, dtype=np.float64)
         return np.asarray(local, dtype=np.int64), table
 
-    def _start_keys(self, chain) -> None:
-        self._global = self._resolve(chain)
-        self._global_list = self._global.tolist()
-
     def key(self, chain, slot: int):
         return self.instance_key(chain, int(chain.actions_buf[slot]), chain.features_buf[slot],
                                  chain.rewards_buf[slot])
 
     def instance_key(self, chain, action, features, reward):
         row = features.tolist()
-        g = tuple([row[f] for f in self._global_list])
+        g = tuple([row[f] for f in self._resolved_for(chain)[2]])
         action = self._action_part(action)
         if self.match_reward:
             return (action, g, float(reward))
         return (action, g)
 
-    def weights(self, chain, cand_slots, slot):
-        if self._offsets is not None:
-            return self._table[np.bitwise_count(self._packed[cand_slots] & self._packed[slot])]
+    def weights(self, chain, cand_slots, slot, scratch):
+        if scratch.offsets is not None:
+            return scratch.table[np.bitwise_count(scratch.packed[cand_slots] & scratch.packed[slot])]
         return self.instance_weights(chain, cand_slots, chain.features_buf[slot])
 
     def instance_weights(self, chain, cand_slots, features):

@@ -1,15 +1,17 @@
-"""The exact top-K path of the hard-match metrics: :class:`TopKPath`, mixed into :class:`~ibrl.metrics.HardMatchMetric`.
+"""The exact top-K path of the hard-match metrics: :class:`HardMatchState`, a hard-match metric bound to a chain.
 
-``top_k(chain, k, pool)`` returns what ``TopKSelector(k, pool).select(chain,
-*metric.sparse_scores(chain))`` returns without scoring every candidate: the
+``state.top_k(k, pool)`` returns what ``TopKSelector(k, pool).select(chain,
+*state.sparse_scores())`` returns without scoring every candidate: the
 compiled suffix index over the chain's key symbols
 (:class:`~ibrl.metrics.array_suffix_index.ArraySuffixIndex`) is walked from
 the newest instance, longest match first, until every pool holds K (see
 ``docs/concepts.md``, "Neighbours without the score vector").  The dense
 path (``advance`` + the selector) is its reference and the path a run
-starts on.  The host class supplies ``key(chain, slot)``,
-``include_current``, ``sparse_scores(chain)`` and, to say how its weights
-vary, :meth:`TopKPath.uniform_weight` or :meth:`TopKPath.local_weights`.
+starts on.  The metric (a :class:`TopKPath`) supplies ``key(chain, slot)``,
+``include_current`` and, to say how its weights vary,
+:meth:`TopKPath.uniform_weight` or :meth:`TopKPath.local_weights`.  Both
+paths' state (the dense step's scratch, the index) belong to the bound
+state, never to the metric.
 """
 
 from __future__ import annotations
@@ -18,23 +20,21 @@ import logging
 
 import numpy as np
 
-from ibrl.core.errors import MetricStateError
 from ibrl.core.protocols import Neighbourhood
+from ibrl.core.state_io import state_class
 from ibrl.metrics.array_suffix_index import KERNELS, ArraySuffixIndex
+from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryState
 
 log = logging.getLogger("ibrl")
 
 
 class TopKPath:
-    """The top-K shortcut of a hard-match metric, its suffix index and its state (``_top_k_state``).
-
-    Mixed into :class:`~ibrl.metrics.HardMatchMetric`; see :meth:`top_k`.
-    """
+    """What a hard-match metric tells its :class:`HardMatchState`'s top-K path: how its weights vary, and when to switch."""
 
     def uniform_weight(self, chain) -> float | None:
         """``w`` if every matching pair in ``chain`` has the same weight (the score is then a function of the match length), else None.
 
-        Default None: :meth:`top_k` then asks :meth:`local_weights`.
+        Default None: the top-K path then asks :meth:`local_weights`.
         """
         return None
 
@@ -47,9 +47,6 @@ class TopKPath:
         """
         return None
 
-    def _start_keys(self, chain) -> None:
-        """Prepare :meth:`key` for ``chain`` without touching the dense path's state (default: nothing)."""
-
     #: The top-K path takes over once the dense path's mean number of candidates per step (a
     #: running mean over about 256 steps) exceeds this and the index's kernels are compiled (in a
     #: child process started when the mean passes an eighth of this, then loaded in a background
@@ -57,19 +54,127 @@ class TopKPath:
     #: None (default): 512; below it the dense path holds about 50 B less per instance.
     top_k_after_candidates: float | None = None
 
-    _top_k_state: dict | None = None  # the index and its bookkeeping, once the top-K path took over
-
     def top_k(self, chain, k: int, pool: str) -> Neighbourhood | None:
-        """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores(chain))`` returns, or None.
+        """:meth:`HardMatchState.top_k` of this metric's state bound to ``chain`` (bound now if it has none)."""
+        return self.bound_to(chain).top_k(k, pool)
+
+
+@state_class
+class HardMatchState(HistoryState):
+    """A hard-match metric bound to a chain: the dense step's state and, once it took over, the top-K path's.
+
+    Besides :class:`~ibrl.metrics.base.HistoryState`'s attributes:
+    ``top`` (the top-K path's index and bookkeeping, None until it took
+    over), ``top_chosen`` (the ``(k, pool)`` it took over for),
+    ``candidates_mean`` (the dense path's running mean candidate count) and
+    ``top_local`` (the metric's :meth:`TopKPath.local_weights` for the chain).
+    Once the top-K path took over, the dense step's state is dropped
+    (``scratch`` None) and :meth:`push` feeds the index instead; a later
+    :meth:`sparse_scores` rebuilds it from the held window, and both are fed
+    from then on.
+    """
+
+    top: dict | None = None
+    top_chosen: tuple | None = None
+    candidates_mean: float | None = None
+    top_local: tuple | None = None
+    _query_cache = None  # a hash index for queries once the dense state is dropped (never saved)
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state.pop("_query_cache", None)
+        return state
+
+    def push(self) -> None:
+        """Take in the chain's next instance: the dense step (while it has its state) and the top-K index (once it took over).
+
+        The index takes in every instance but the newest at once; the
+        newest is added by the next :meth:`top_k` in the same kernel call as
+        the query (one call per step).
+        """
+        if self.scratch is not None:
+            super().push()
+        else:
+            self.t += 1
+        top = self.top
+        if top is not None:
+            u, per_action = self.t, top["request"][1] == "per_action"
+            if self.chain.capacity is not None:
+                if "carry" in top:
+                    self._evicting_add(top, u, per_action)
+            elif top["t"] < u - 1:
+                self._top_k_catch_up(top, per_action, u - 1)
+
+    def sparse_scores(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.scratch is None:  # the top-K path took over: the dense path's state, rebuilt from the chain
+            self._rebuild_dense()
+        return super().sparse_scores()
+
+    def _rebuild_dense(self) -> None:
+        """The dense step's state from the held window (as a state bound now would have it), kept up from then on."""
+        chain = self.chain
+        self.scratch = self.worker.start_chain(chain)
+        self._resolve()
+        self.t = chain.start - 1
+        self.cur_ids, self.cur_vals, self.prev_ids, self.prev_vals = _EMPTY_IDS, _EMPTY_VALS, _EMPTY_IDS, _EMPTY_VALS
+        for _ in range(chain.start, chain.end):
+            HistoryState.push(self)
+
+    def _query_scratch(self):
+        if self.scratch is not None:
+            return self.scratch
+        chain = self.chain
+        cached = self._query_cache
+        if cached is None or cached.end != chain.end:
+            cached = self._query_cache = self.metric.index_scratch(chain, cached)
+        return cached
+
+    def index_size(self) -> int:
+        """Number of time ids held by the dense path's hash index (0 once the top-K path took over)."""
+        return 0 if self.scratch is None else self.scratch.index_size()
+
+    def nbytes(self) -> int:
+        """Bytes of numpy state: the dense path's index and scratch, the top-K path's index and tables."""
+        dense = 0 if self.scratch is None else self.scratch.nbytes()
+        return dense + self.top_k_nbytes()
+
+    def _take_legacy(self, legacy: dict) -> bool:
+        # a hard-match metric saved before bound states: its dense state (_index, _dense, ... and wnnm's
+        # packed features) or, once the top-K path had taken over, its _top_k_state
+        chain = self.chain
+        top = legacy.get("_top_k_state")
+        if top is not None and "weight" in top and top.get("uid") == chain.uid:
+            self.top = {name: value for name, value in top.items() if name != "uid"}
+        elif self._legacy_dense_current(legacy) and "_index" in legacy:
+            from ibrl.metrics.hard_match import HardMatchScratch  # (hard_match imports this module)
+
+            scratch = self.scratch = HardMatchScratch.__new__(HardMatchScratch)
+            scratch.__setstate__({"index": legacy["_index"], "dense": legacy["_dense"],
+                                  "since_sweep": legacy.get("_since_sweep", 0), "end": 0})
+            for name in ("offsets", "local_list", "packed", "table"):
+                if "_" + name in legacy:
+                    setattr(scratch, name, legacy["_" + name])
+        else:
+            return False
+        self.top_chosen = legacy.get("_top_k_chosen")
+        mean, local = legacy.get("_candidates_mean"), legacy.get("_top_k_local")
+        self.candidates_mean = mean[1] if mean is not None and mean[0] == chain.uid else None
+        self.top_local = (local[1],) if local is not None and local[0] == chain.uid else None
+        return True
+
+    # ------------------------------------------------------------ the top-K path
+    def top_k(self, k: int, pool: str) -> Neighbourhood | None:
+        """The neighbourhood ``TopKSelector(k, pool).select(chain, *self.sparse_scores())`` returns, or None.
 
         Same ids, scores, order and tie rule (ties towards the most recent),
         computed from the compiled suffix index over the chain's key symbols
         (:class:`~ibrl.metrics.array_suffix_index.ArraySuffixIndex`) without
         scoring every candidate.  When the score is a function of the match
-        length (:meth:`uniform_weight`) a level yields its most recent
-        positions only; with weights that vary (:meth:`local_weights`, wnnm
-        with local features) each level is scored exactly until the bound
-        ``m * max weight`` of the next level falls below the K-th held score.
+        length (:meth:`TopKPath.uniform_weight`) a level yields its most
+        recent positions only; with weights that vary
+        (:meth:`TopKPath.local_weights`, wnnm with local features) each
+        level is scored exactly until the bound ``m * max weight`` of the
+        next level falls below the K-th held score.
 
         On a chain with a ``capacity`` a held instance's score may depend
         on evicted instances (see :mod:`ibrl.metrics.base`); with a uniform
@@ -87,34 +192,31 @@ class TopKPath:
         (``IBRL_NO_NUMBA=1``, see :mod:`ibrl.core.compiled`).  It also
         declines while the stream is not aliased enough to pay for the
         index: until the dense path's mean candidate count exceeds
-        :attr:`top_k_after_candidates` (it runs the dense path itself to
-        count them), and then until the kernels are compiled.  Then it
-        builds the index from the whole chain, logs one line, drops the
-        dense path's state (a later ``scores()`` rebuilds it) and answers
-        from then on.  Both paths are exact, so the switch changes no
-        result.  Incremental when called after every append (the index
-        catches up lazily).
+        :attr:`TopKPath.top_k_after_candidates`, and then until the kernels
+        are compiled.  Then it builds the index from the whole chain, logs
+        one line, drops the dense path's state and answers from then on.
+        Both paths are exact, so the switch changes no result.
         """
-        state = self._top_k_state
-        if (state is None or state["uid"] != chain.uid or state["request"] != (k, pool) or state["t"] >= chain.end
-                or not self.include_current):
-            state = self._top_k_begin(chain, k, pool)
-            if state is None:
+        top = self.top
+        if top is None or top["request"] != (k, pool):
+            top = self._top_k_begin(k, pool)
+            if top is None:
                 return None
+        chain = self.chain
         per_action = pool == "per_action"
         if chain.capacity is not None:
-            return self._top_k_evicting(chain, state, k, per_action, state["weight"])
-        index, local, newest = state["index"], state["local"], chain.end - 1
+            return self._top_k_evicting(top, k, per_action, top["weight"])
+        index, local, newest = top["index"], top["local"], chain.end - 1
         # the usual step: one new instance, added and queried in one kernel call
         symbol = previous_pool = -1
-        if state["t"] < newest:
-            if state["t"] < newest - 1:
-                self._top_k_catch_up(chain, state, per_action, newest - 1)
-            symbol, previous_pool = self._top_k_symbol(chain, state, newest, per_action)
-        episode_length = newest - state["episode_start"] + 1
+        if top["t"] < newest:
+            if top["t"] < newest - 1:
+                self._top_k_catch_up(top, per_action, newest - 1)
+            symbol, previous_pool = self._top_k_symbol(top, newest, per_action)
+        episode_length = newest - top["episode_start"] + 1
         if local is None:
-            ids, scores, cut, state["levels"] = index.step(symbol, previous_pool, episode_length, state["levels"],
-                                                           state["weight"])
+            ids, scores, cut, top["levels"] = index.step(symbol, previous_pool, episode_length, top["levels"],
+                                                         top["weight"])
         else:
             ids, scores, cut = index.step_local(symbol, previous_pool, episode_length, chain.features_buf, *local)
         if not per_action:
@@ -124,58 +226,61 @@ class TopKPath:
             return Neighbourhood.from_flat(ids, scores, cut, True, chain.n_actions)
         return Neighbourhood.from_flat(ids, scores, cut, False, chain.n_actions)
 
-    def _top_k_begin(self, chain, k: int, pool: str) -> dict | None:
-        """The top-K state for ``(chain, k, pool)``, built now (from the whole chain), or None to decline (see :meth:`top_k`)."""
+    def _top_k_begin(self, k: int, pool: str) -> dict | None:
+        """The top-K state for ``(k, pool)``, built now (from the whole chain), or None to decline (see :meth:`top_k`)."""
+        chain, metric = self.chain, self.metric
         per_action = pool == "per_action"
-        if not self.include_current or len(chain) == 0 or (chain.n_actions if per_action else 1) * (k + 1) > 512:
+        if not metric.include_current or len(chain) == 0 or (chain.n_actions if per_action else 1) * (k + 1) > 512:
             return None
-        w = self.uniform_weight(chain)
+        w = metric.uniform_weight(chain)
         local = None
         if w is None:
-            cached = self.__dict__.get("_top_k_local")
-            if cached is None or cached[0] != chain.uid:
-                cached = self._top_k_local = (chain.uid, self.local_weights(chain))
-            local = cached[1]
+            if self.top_local is None:
+                self.top_local = (metric.local_weights(chain),)
+            local = self.top_local[0]
             if local is None or not local[1][-1] > 0 or chain.capacity is not None:
                 return None
         elif not w > 0:
             return None
-        after = 512.0 if self.top_k_after_candidates is None else self.top_k_after_candidates
-        chosen = self.__dict__.get("_top_k_chosen") == (k, pool)
-        if not chosen and after > 0 and not self._aliased_enough(chain, after):
+        after = 512.0 if metric.top_k_after_candidates is None else metric.top_k_after_candidates
+        chosen = self.top_chosen == (k, pool)
+        if not chosen and after > 0 and not self._aliased_enough(after):
             return None
         if not (KERNELS.wait() if after <= 0 or chosen else KERNELS.usable()):
             return None  # the reference path (IBRL_NO_NUMBA), or still compiling: the dense path answers
         if not chosen:
-            log.info("%s: the compiled top-K path takes over at time id %d (k=%d, pool %s)", type(self).__name__,
+            log.info("%s: the compiled top-K path takes over at time id %d (k=%d, pool %s)", type(metric).__name__,
                      chain.newest, k, pool)
-        self._top_k_chosen = (k, pool)  # plain data: after a restore, rebuild without waiting again
-        state = self._top_k_state = self._start_top_k(chain, k, pool)
-        state["weight"], state["local"] = w, local
-        for name in ("_uid", "_index", "_dense", "_packed", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals"):
-            # the dense path's state, rebuilt (from chain.start) if ever asked for again
-            self.__dict__.pop(name, None)
-        return state
+        self.top_chosen = (k, pool)
+        top = self.top = {"request": (k, pool), "t": chain.start - 1,
+                          "index": self._new_top_k_index(per_action, k), "symbols": {},
+                          "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1)}
+        top["weight"], top["local"] = w, local
+        # the dense path's state: a later sparse_scores() rebuilds it from the chain
+        self.scratch = None
+        self.cur_ids, self.cur_vals, self.prev_ids, self.prev_vals = _EMPTY_IDS, _EMPTY_VALS, _EMPTY_IDS, _EMPTY_VALS
+        return top
 
-    def _top_k_symbol(self, chain, state: dict, u: int, per_action: bool) -> tuple[int, int]:
+    def _top_k_symbol(self, top: dict, u: int, per_action: bool) -> tuple[int, int]:
         """``(symbol of instance u, pool of instance u - 1)``; notes an episode start and that ``u`` is seen."""
+        chain = self.chain
         slot = chain.slot_of(u)
         action = int(chain.actions_buf[slot])
         if action == -1:
-            state["episode_start"] = u
-        k_u = self.key(chain, slot)
-        symbols = state["symbols"]
+            top["episode_start"] = u
+        k_u = self.metric.key(chain, slot)
+        symbols = top["symbols"]
         symbol = symbols.get(k_u)
         if symbol is None:
             symbol = symbols[k_u] = len(symbols)
-        state["t"] = u
+        top["t"] = u
         return symbol, (action if per_action else 0)
 
-    def _top_k_catch_up(self, chain, state: dict, per_action: bool, upto: int) -> None:
-        """Add every instance appended since the index last saw the chain, up to time id ``upto``."""
-        index = state["index"]
-        for u in range(state["t"] + 1, upto + 1):
-            index.add(*self._top_k_symbol(chain, state, u, per_action))
+    def _top_k_catch_up(self, top: dict, per_action: bool, upto: int) -> None:
+        """Add the instances since the index last took one in, up to time id ``upto``."""
+        index = top["index"]
+        for u in range(top["t"] + 1, upto + 1):
+            index.add(*self._top_k_symbol(top, u, per_action))
 
     # ------------------------------------------------------- with eviction
     # The index covers the time ids base .. newest (its position q is time id base + q).  Every
@@ -184,20 +289,18 @@ class TopKPath:
     # it) cut there; the rest is carry[t - i - 1] = the match of base - 1 with t - (i - base + 1),
     # a pair from before the window, measured while base - 1 was still indexed (see below).  Those
     # candidates are the owned states on the newest's suffix-link path, so a query walks it once.
-    def _top_k_evicting(self, chain, state: dict, k: int, per_action: bool, w: float) -> Neighbourhood:
+    def _top_k_evicting(self, top: dict, k: int, per_action: bool, w: float) -> Neighbourhood:
         """The top-K neighbourhood on an evicting chain (uniform weight ``w``); see the comment above."""
-        if "carry" not in state:  # the window first seen is the whole history (as for a fresh dense path)
+        chain = self.chain
+        if "carry" not in top:  # the window first seen is the whole history (as for a fresh dense path)
             cap = chain.capacity
-            state.update(base=chain.start, carry=np.zeros(cap, dtype=np.int64), next_carry=np.zeros(cap, dtype=np.int64),
-                         next_base=chain.newest + 1, rebuild_at=chain.newest + cap, boundary_state=-1)
-        if state["t"] + 1 < chain.start:
-            raise MetricStateError(f"{type(self).__name__}.top_k: fell behind an evicting chain (last saw time id "
-                                   f"{state['t']}, chain now holds {chain.start}..{chain.newest}); call it after every append")
-        for u in range(state["t"] + 1, chain.end):
-            self._evicting_add(chain, state, u, per_action)
-        index, base, carry, t = state["index"], state["base"], state["carry"], chain.newest
-        episode_length = t - state["episode_start"] + 1
-        level_scores = state["level_scores"]
+            top.update(base=chain.start, carry=np.zeros(cap, dtype=np.int64), next_carry=np.zeros(cap, dtype=np.int64),
+                       next_base=chain.newest + 1, rebuild_at=chain.newest + cap, boundary_state=-1)
+            for u in range(top["t"] + 1, chain.end):
+                self._evicting_add(top, u, per_action)
+        index, base, carry, t = top["index"], top["base"], top["carry"], chain.newest
+        episode_length = t - top["episode_start"] + 1
+        level_scores = top["level_scores"]
         held_ids, held_scores = index.query(episode_length, level_scores, w, chain.start - base)
         held = [sorted(zip(scores, (base + i for i in ids)), reverse=True) for ids, scores in zip(held_ids, held_scores)]
         for q in index.path_positions():  # longest first
@@ -220,74 +323,64 @@ class TopKPath:
         return _neighbourhood(([[i for _, i in h] for h in held], [[s for s, _ in h] for h in held]), k, per_action,
                               chain.n_actions)
 
-    def _evicting_add(self, chain, state: dict, u: int, per_action: bool) -> None:
+    def _evicting_add(self, top: dict, u: int, per_action: bool) -> None:
         """Add instance ``u``: rebuild when due, else extend and measure the carry of the next window."""
-        symbol, pool = self._top_k_symbol(chain, state, u, per_action)
-        if u == state["rebuild_at"]:
+        chain = self.chain
+        symbol, pool = self._top_k_symbol(top, u, per_action)
+        if u == top["rebuild_at"]:
             # the new window: next_base .. u, all held (start == next_base now)
-            index = state["index"] = self._new_top_k_index(chain, per_action, state["request"][0])
-            for v in range(state["next_base"], u + 1):
+            index = top["index"] = self._new_top_k_index(per_action, top["request"][0])
+            for v in range(top["next_base"], u + 1):
                 slot = chain.slot_of(v)
-                k_v = self.key(chain, slot)
-                sym = state["symbols"].get(k_v)
+                k_v = self.metric.key(chain, slot)
+                sym = top["symbols"].get(k_v)
                 if sym is None:
-                    sym = state["symbols"][k_v] = len(state["symbols"])
+                    sym = top["symbols"][k_v] = len(top["symbols"])
                 action = int(chain.actions_buf[slot])
-                index.add(sym, -1 if v == state["next_base"] else (action if per_action else 0))
-            state.update(base=state["next_base"], carry=state["next_carry"], next_carry=np.zeros(chain.capacity, dtype=np.int64),
-                         next_base=u + 1, rebuild_at=u + chain.capacity, boundary_state=index.last)
+                index.add(sym, -1 if v == top["next_base"] else (action if per_action else 0))
+            top.update(base=top["next_base"], carry=top["next_carry"], next_carry=np.zeros(chain.capacity, dtype=np.int64),
+                       next_base=u + 1, rebuild_at=u + chain.capacity, boundary_state=index.last)
             return
-        index = state["index"]
+        index = top["index"]
         index.add(symbol, pool)
-        if u == state["next_base"] - 1:
-            state["boundary_state"] = index.last
-        elif u >= state["next_base"]:
+        if u == top["next_base"] - 1:
+            top["boundary_state"] = index.last
+        elif u >= top["next_base"]:
             # the match of p = next_base - 1 with u: in the index up to base, then carry from before it
-            p = state["next_base"] - 1
-            reach = p - state["base"] + 1
-            common = index.lca_length(state["boundary_state"], index.last)
-            length_u = u - state["episode_start"] + 1
+            p = top["next_base"] - 1
+            reach = p - top["base"] + 1
+            common = index.lca_length(top["boundary_state"], index.last)
+            length_u = u - top["episode_start"] + 1
             if common < reach:
                 m = min(common, length_u)
             elif length_u <= reach:
                 m = length_u
             else:
-                m = reach + int(state["carry"][u - state["next_base"]])
-            state["next_carry"][u - state["next_base"]] = m
+                m = reach + int(top["carry"][u - top["next_base"]])
+            top["next_carry"][u - top["next_base"]] = m
 
-    def _aliased_enough(self, chain, threshold: float) -> bool:
-        """Run the dense path and update the running mean of its candidate count; True once it exceeds ``threshold``."""
-        n = self.sparse_scores(chain)[0].shape[0]
-        mean = self.__dict__.get("_candidates_mean")
-        if mean is None or mean[0] != chain.uid:
-            mean = (chain.uid, float(n))
-        else:
-            mean = (chain.uid, mean[1] + (n - mean[1]) / 256.0)
-        self._candidates_mean = mean
-        if mean[1] > threshold / 8:
+    def _aliased_enough(self, threshold: float) -> bool:
+        """Update the running mean of the dense path's candidate count; True once it exceeds ``threshold``."""
+        n = self.sparse_scores()[0].shape[0]
+        mean = self.candidates_mean
+        mean = self.candidates_mean = float(n) if mean is None else mean + (n - mean) / 256.0
+        if mean > threshold / 8:
             KERNELS.prefetch()  # the switch may come: have the index compiled (in a child process) by then
-        return mean[1] > threshold
+        return mean > threshold
 
-    def _start_top_k(self, chain, k: int, pool: str) -> dict:
-        self._start_keys(chain)
-        index = self._new_top_k_index(chain, pool == "per_action", k)
-        return {"uid": chain.uid, "request": (k, pool), "t": chain.start - 1, "index": index, "symbols": {},
-                "episode_start": chain.start, "level_scores": [0.0], "levels": np.zeros(1)}
-
-    def _new_top_k_index(self, chain, per_action: bool, k: int) -> ArraySuffixIndex:
-        n_pools, cache = (chain.n_actions, k) if per_action else (1, k + 1)
+    def _new_top_k_index(self, per_action: bool, k: int) -> ArraySuffixIndex:
+        n_pools, cache = (self.chain.n_actions, k) if per_action else (1, k + 1)
         return ArraySuffixIndex(n_pools, cache, k, per_action)
 
     def top_k_touched(self) -> int:
         """Positions the last :meth:`top_k` query looked at (0 if none ran; for benchmarks)."""
-        state = self._top_k_state
-        return 0 if state is None else state["index"].touched
+        return 0 if self.top is None else self.top["index"].touched
 
     def top_k_nbytes(self) -> int:
         """Bytes of the top-K path's index and tables (0 before it is built)."""
-        state = self._top_k_state
-        return 0 if state is None else state["index"].nbytes() + sum(
-            state[name].nbytes for name in ("carry", "next_carry", "levels") if name in state)
+        top = self.top
+        return 0 if top is None else top["index"].nbytes() + sum(
+            top[name].nbytes for name in ("carry", "next_carry", "levels") if name in top)
 
 
 def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Neighbourhood:

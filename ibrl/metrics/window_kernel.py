@@ -54,7 +54,7 @@ import math
 
 import numpy as np
 
-from ibrl.core.errors import ConfigError, MetricStateError
+from ibrl.core.errors import ConfigError
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
 from ibrl.metrics.window_embedding import WindowEmbedding, check_window_params
@@ -155,18 +155,19 @@ class WindowRBFMetric(HistoryMetric):
         """Brute force: every window rebuilt from the chain, mapped in the metric's current units, one kernel pass.
 
         The units are those the fast path reached (its running scale after
-        the newest instance: the scale is part of the definition at ``t``),
-        so the metric is first brought up to date.
+        the newest instance: the scale is part of the definition at ``t``):
+        this metric's state bound to ``chain``, or a throw-away one.
         """
-        self.sparse_scores(chain)
+        worker = self.bound_to(chain, attach=False).worker  # holds the units (the bound state's private copy)
+        emb = worker._emb
         t, n = chain.newest, max(len(chain) - 1, 0)
         if n == 0:
             return np.zeros(0)
         if not self.include_current:
-            return super().reference_scores(chain)
+            return HistoryMetric.reference_scores(worker, chain)
         ids = np.arange(chain.start, t + 1)
-        pts = self._emb.points(np.stack([self.raw_window(chain, self._emb, int(u)) for u in ids]))
-        k = self._kernel(sq_dist(pts[:-1], pts[-1]), t)
+        pts = emb.points(np.stack([self.raw_window(chain, emb, int(u)) for u in ids]))
+        k = worker._kernel(sq_dist(pts[:-1], pts[-1]), t)
         if self.match_action:
             acts = chain.actions_buf[chain.slot_of(ids)]
             k = k * (acts[:-1] == acts[-1])
@@ -269,9 +270,6 @@ class WindowRBFMetric(HistoryMetric):
         floor, end = chain.start, chain.end
         if end - floor <= 0:
             return _EMPTY_IDS, _EMPTY_VALS
-        if self.__dict__.get("_uid") != chain.uid or self._t != chain.newest:
-            raise MetricStateError(f"window_rbf.query: the metric has not scored the chain's newest instance; "
-                                   "query a chain the metric is up to date with")
         recent = query.episode[::-1]  # newest first, within the episode (a new episode empties it)
         raw = self._emb.raw(np.stack([f for _, f, _ in recent]), np.array([a for a, _, _ in recent], dtype=np.int64),
                             np.array([r for _, _, r in recent], dtype=np.float64))
