@@ -60,10 +60,11 @@ class PluginLoadError(IbrlError, ImportError):
 
 
 class MetricStateError(IbrlError, RuntimeError):
-    """A metric cannot bring its incremental state up to date with a chain.
+    """A metric's state is used out of turn: a rollout's query on a chain that changed since it began.
 
-    Happens when instances it never saw were already evicted from a chain
-    with a capacity: call ``scores``/``sparse_scores`` after every append.
+    (A state bound to a chain cannot fall behind it: the chain pushes every
+    append into it.)  A metric written to the bare ``Metric`` protocol may
+    raise it too, when it cannot catch up with an evicting chain.
     """
 
 

@@ -22,8 +22,8 @@ class Metric(Protocol):
 
     ``scores(chain)`` returns a float64 array of length ``len(chain) - 1``
     whose entry ``j`` is ``d(chain.start + j, t)`` for the newest instance
-    ``t``; entries are >= 0 and 0 where nothing matches.  It is incremental
-    when called after every append and exact whenever called.
+    ``t``; entries are >= 0 and 0 where nothing matches, exact whenever
+    called.
     ``sparse_scores(chain)`` returns ``(positions, scores)`` of the non-zero
     entries only, positions ascending and indexing the array ``scores`` would
     return.  ``reference_scores(chain)`` computes the same vector by the
@@ -34,8 +34,10 @@ class Metric(Protocol):
     The easy way to implement it is to subclass
     :class:`ibrl.metrics.HistoryMetric` and write its two abstract methods,
     ``advance`` (one step of the recurrence) and ``reference_score`` (one
-    pair, the slow way); :func:`ibrl.core.check_metric` proves a metric
-    conforms.
+    pair, the slow way): the metric is then :class:`Bindable`, its running
+    state on a chain a separate object that the chain keeps current, and
+    ``scores(chain)`` reads that state.  :func:`ibrl.core.check_metric`
+    proves a metric conforms.
     """
 
     #: ``True``: the newest observation takes part in the match, ``d(i, t)``.
@@ -60,9 +62,9 @@ class Metric(Protocol):
         ----------
         chain:
             The chain; its newest instance ``t = chain.newest`` is the one
-            matched.  The metric may keep incremental state for this chain
-            and brings it up to date itself (every instance appended since
-            the last call is processed in order).
+            matched.  A :class:`Bindable` metric reads its state bound to
+            the chain (bound on the first call); a metric without ``bind``
+            keeps its own state and is asked after every append.
 
         Returns
         -------
@@ -73,9 +75,6 @@ class Metric(Protocol):
 
         Raises
         ------
-        MetricStateError
-            If instances the metric never saw were already evicted from a
-            chain with a capacity (call it after every append).
         ConfigError
             On first use with a chain, if the metric's parameters do not fit
             it (invalid parameters raise at construction, from ``validate``).
@@ -96,7 +95,7 @@ class Metric(Protocol):
 
         Raises
         ------
-        MetricStateError, ConfigError
+        ConfigError
             As :meth:`scores`.
         """
         ...

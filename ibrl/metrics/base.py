@@ -374,6 +374,11 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         return out
 
     # ------------------------------------------------------------- files written before bound states
+    @staticmethod
+    def scratch_from_legacy(legacy: dict):
+        """The scratch :meth:`start_chain` would have built, from the private attributes of a metric saved before bound states; None: replay the chain instead."""
+        return None
+
     def pop_legacy_state(self) -> dict:
         """The running state a metric saved before bound states carried in its private attributes, removed from it.
 
@@ -471,8 +476,9 @@ class HistoryState:
         return out
 
     def nbytes(self) -> int:
-        """Bytes of numpy state the metric keeps for this chain (what its ``nbytes()`` reports, on the private copy it runs on)."""
-        return self.worker.nbytes() if self.metric._runs_on_copy and isinstance(self.worker, MemoryAccounting) else 0
+        """Bytes of numpy state the metric keeps for this chain: its scratch's ``nbytes()`` (or the private copy's), else 0."""
+        holder = self.worker if self.metric._runs_on_copy else self.scratch
+        return holder.nbytes() if isinstance(holder, MemoryAccounting) else 0
 
     def unbind(self) -> None:
         """Stop taking in the chain's appends (the state then describes the chain as it was)."""
@@ -561,10 +567,14 @@ class HistoryState:
         """Take over a legacy metric's running state; False if it does not describe the chain as it is."""
         if not self._legacy_dense_current(legacy):
             return False
-        if self.metric._runs_on_copy:  # its per-chain attributes go to the private copy, as they were
-            self.worker = copy.copy(self.metric)
+        metric = self.metric
+        if metric._runs_on_copy:  # its per-chain attributes go to the private copy, as they were
+            self.worker = copy.copy(metric)
             skip = ("_uid", "_t", "_seen_any", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals")
             self.worker.__dict__.update({k: v for k, v in legacy.items() if k not in skip})
+        elif metric._advance_takes_scratch:
+            self.scratch = metric.scratch_from_legacy(legacy)
+            return self.scratch is not None
         return True
 
 

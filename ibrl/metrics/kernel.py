@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.state_io import state_class
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist, sq_norm
 
@@ -259,37 +260,21 @@ class RBFMetric(KernelMetric):
             k *= chain.actions_buf[si] == chain.actions_buf[st]
         return k
 
-    def __getstate__(self) -> dict:
-        # Compact for state files: the episode-start table is zeros past its last written entry.
-        # (The radius index keeps its block of points: it cannot re-read ids evicted since its build.)
-        state = dict(self.__dict__)
-        ep = state.get("_ep")
-        if ep is not None:
-            nonzero = np.flatnonzero(ep)
-            written = int(nonzero[-1]) + 1 if nonzero.shape[0] else 0
-            head = ep[:written]
-            if written:  # in the smallest integer dtype that holds it
-                head = head.astype(np.result_type(np.min_scalar_type(int(head.min())),
-                                                  np.min_scalar_type(int(head.max()))))
-            state["_ep"] = {"size": ep.shape[0], "head": head}
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        state = dict(state)
-        packed = state.get("_ep")
-        if isinstance(packed, dict):
-            ep = np.zeros(int(packed["size"]), dtype=np.int64)
-            ep[: packed["head"].shape[0]] = packed["head"]
-            state["_ep"] = ep
-        self.__dict__.update(state)
-
     # ------------------------------------------------------------ fast path
-    def start_chain(self, chain) -> None:
-        self._index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
-        self._ep = np.zeros(1024, dtype=np.int64)  # time id -> time id of its episode's start
-        self._ring: list = []  # the last `horizon` direct matches: (ids, k) of steps t - horizon + 1 .. t
+    def start_chain(self, chain) -> "RBFScratch":
+        return RBFScratch(RadiusIndex(self.index_backend, self.index_tail, self.index_growth))
 
-    def _direct(self, chain, t: int) -> tuple[np.ndarray, np.ndarray]:
+    @staticmethod
+    def scratch_from_legacy(legacy: dict) -> "RBFScratch | None":
+        """The scratch of an rbf metric saved before bound states (its ``_index``, ``_ep``, ``_ring``), or None."""
+        if "_index" not in legacy:
+            return None
+        scratch = RBFScratch.__new__(RBFScratch)
+        scratch.__setstate__({"index": legacy["_index"], "ep": legacy.get("_ep", np.zeros(1024, dtype=np.int64)),
+                              "ring": legacy.get("_ring", [])})
+        return scratch
+
+    def _direct(self, chain, t: int, index: RadiusIndex) -> tuple[np.ndarray, np.ndarray]:
         buf, cap = chain.features_buf, chain.capacity
         s_t = t if cap is None else t % cap
         x = buf[s_t].astype(np.float64)
@@ -303,23 +288,24 @@ class RBFMetric(KernelMetric):
 
         actions = chain.actions_buf
         if self.match_action:  # the index keeps only the candidates with the anchor's action
-            ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t, actions, cap or 0,
+            ids, sq = index.query(read, x, float(self.cutoff) * h, chain.start, t, actions, cap or 0,
                                         int(actions[s_t]))
         else:
-            ids, sq = self._index.query(read, x, float(self.cutoff) * h, chain.start, t)
+            ids, sq = index.query(read, x, float(self.cutoff) * h, chain.start, t)
         return ids, np.exp(sq * (-0.5 / (h * h)))
 
-    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
+                scratch: "RBFScratch") -> tuple[np.ndarray, np.ndarray]:
         if self.horizon == 1:  # d = k: no history to carry
-            ids, k = self._direct(chain, t)
+            ids, k = self._direct(chain, t, scratch.index)
             return (ids, k) if ids.shape[0] else (_EMPTY_IDS, _EMPTY_VALS)
-        if t >= self._ep.shape[0]:
-            self._ep = np.concatenate([self._ep, np.zeros(max(t + 1, self._ep.shape[0]), dtype=np.int64)])
+        if t >= scratch.ep.shape[0]:
+            scratch.ep = np.concatenate([scratch.ep, np.zeros(max(t + 1, scratch.ep.shape[0]), dtype=np.int64)])
         opens = chain.actions_buf[chain.slot_of(t)] == -1 or t == chain.start
-        ep = self._ep
+        ep = scratch.ep
         ep[t] = t if opens else ep[t - 1]
-        ring = self._ring
-        ring.append(self._direct(chain, t))
+        ring = scratch.ring
+        ring.append(self._direct(chain, t, scratch.index))
         if len(ring) > self.horizon:
             del ring[0]
         return self._sum_lags(ring, t - int(ep[t]), chain.start, t, ep.__getitem__)
@@ -354,7 +340,7 @@ class RBFMetric(KernelMetric):
         uniq, inverse = np.unique(np.concatenate(pieces_ids), return_inverse=True)
         return uniq, np.bincount(inverse, weights=np.concatenate(pieces_w), minlength=uniq.shape[0])
 
-    def query_advance(self, chain, query, prev_ids, prev_scores):
+    def query_advance(self, chain, query, prev_ids, prev_scores, scratch=None):
         """A rollout instance's direct matches by a scan of the held instances, then the step's lag sum.
 
         A scan, not the radius index: a query on the index merges its tail
@@ -378,10 +364,38 @@ class RBFMetric(KernelMetric):
         episodes = chain.episodes_buf
         return self._sum_lags(ring, len(ring) - 1, floor, end, lambda ids: episodes[chain.slot_of(ids)])
 
+
+@state_class
+class RBFScratch:
+    """The rbf step's per-chain state: the radius index, ``ep`` (time id -> time id of its episode's start)
+    and ``ring`` (the last ``horizon`` direct matches: (ids, k) of steps t - horizon + 1 .. t)."""
+
+    def __init__(self, index: RadiusIndex):
+        self.index = index
+        self.ep = np.zeros(1024, dtype=np.int64)
+        self.ring: list = []
+
     def nbytes(self) -> int:
         """Bytes of the index's block copy and the episode-start table."""
-        index = getattr(self, "_index", None)
-        return (index.nbytes() if index is not None else 0) + getattr(self, "_ep", _EMPTY_IDS).nbytes
+        return self.index.nbytes() + self.ep.nbytes
+
+    def __getstate__(self) -> dict:
+        # Compact for state files: the episode-start table is zeros past its last written entry.
+        # (The radius index keeps its block of points: it cannot re-read ids evicted since its build.)
+        ep = self.ep
+        nonzero = np.flatnonzero(ep)
+        written = int(nonzero[-1]) + 1 if nonzero.shape[0] else 0
+        head = ep[:written]
+        if written:  # in the smallest integer dtype that holds it
+            head = head.astype(np.result_type(np.min_scalar_type(int(head.min())), np.min_scalar_type(int(head.max()))))
+        return {**self.__dict__, "ep": {"size": ep.shape[0], "head": head}}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        packed = state["ep"]
+        if isinstance(packed, dict):
+            self.ep = np.zeros(int(packed["size"]), dtype=np.int64)
+            self.ep[: packed["head"].shape[0]] = packed["head"]
 
 
 class HammingMetric(KernelMetric):
