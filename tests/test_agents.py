@@ -193,6 +193,37 @@ def test_a_clone_shares_nothing_with_its_original(name):
     assert again == fresh_played
 
 
+@pytest.mark.parametrize("name", ["nsm", "wnnm", "kernel", "window_kernel"])
+def test_one_metric_spec_serves_two_agents_as_two_copies_would(name):
+    """A metric holds its parameters only (its running state is each agent's bound state), so two agents
+    stepping in turn with the same metric object act exactly as with a metric each."""
+    env = CueCorridor()
+    def make(metric=None):
+        agent = make_agent(name, env.observation_space, env.action_space, seed=3)
+        return agent if metric is None else type(agent)(**{**agent.get_params(), "metric": metric})
+
+    first = make()
+    shared = (first, make(first.metric))
+    separate = (make(), make())
+    assert shared[1].metric is shared[0].metric and shared[0].metric_state is not shared[1].metric_state
+    params_before = shared[0].metric.get_params()
+    for agents in (shared, separate):
+        envs = [CueCorridor(), CueCorridor()]
+        obs = [e.reset(seed=7 + j)[0] for j, e in enumerate(envs)]
+        actions = [a.begin_episode(o) for a, o in zip(agents, obs)]
+        played = []
+        for _ in range(150):  # the two agents step in turn
+            for j, (agent, e) in enumerate(zip(agents, envs)):
+                o, r, term, trunc, _ = e.step(actions[j])
+                actions[j] = agent.step(o, r, term, trunc)
+                if term or trunc:
+                    actions[j] = agent.begin_episode(e.reset()[0])
+                played.append((actions[j], agent.action_values().tolist()))
+        agents[0].played = played
+    assert shared[0].played == separate[0].played
+    assert shared[0].metric.get_params() == params_before
+
+
 def test_memory_per_instance_is_under_100_bytes():
     """Chain columns plus the metric's numpy state, measured when the chain's buffers are full."""
     space = gym.spaces.MultiDiscrete([6, 4, 4, 4, 4, 4, 4, 4, 4, 4])
