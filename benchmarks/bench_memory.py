@@ -94,7 +94,7 @@ def measure(args, capacity: int | None, n_steps: int) -> tuple[list[tuple], dict
     else:
         obs_space, act_space, drive = _stream_source(n_steps, args.seed)
     agent = make_agent(args.agent, obs_space, act_space, seed=args.seed, capacity=capacity)
-    chain, metric = agent.chain, agent.metric
+    chain, metric = agent.chain, agent.metric_state  # the metric's running state on the chain
     gc.collect()
     base = rss_bytes()
     rows = [(0, 0, chain.physical_size, 0, base, 0.0)]

@@ -74,9 +74,9 @@ def _predict_us(agent, steps):
 def _new_state_us(agent, obs):
     timings = []
     for _ in range(REPEATS):
-        metric = getattr(agent, "metric", None)
-        if metric is not None:  # the query's hash index is built once per memory state: time that build too
-            metric.__dict__.pop("_query_cache", None)
+        state = getattr(agent, "metric_state", None)
+        if state is not None:  # the query's hash index is built once per memory state: time that build too
+            state.__dict__.pop("_query_cache", None)
         t0 = time.process_time()
         agent.predict(obs)
         timings.append((time.process_time() - t0) * 1e6)
