@@ -31,9 +31,9 @@ def test_hard_match_warns_on_a_box_env(name):
     env = gymnasium.make("CartPole-v1")
     env.action_space.seed(0)
     params = {"metric": {"global_features": [0]}} if name == "wnnm" else {}
-    agent = make_agent(name, env.observation_space, env.action_space, seed=0, **params)
-    with pytest.warns(FloatFeaturesWarning, match="obs_bins"):
-        _run(agent, env)
+    with pytest.warns(FloatFeaturesWarning, match="obs_bins"):  # when the agent binds its metric to its chain
+        agent = make_agent(name, env.observation_space, env.action_space, seed=0, **params)
+    _run(agent, env)
 
 
 def test_no_warning_on_multidiscrete_or_binned():
