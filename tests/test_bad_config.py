@@ -113,6 +113,8 @@ CASES = [
     (["seed=-1"], r"seed must be an integer >= 0, got -1"),
     (["train.steps=-5"], r"train.steps must be an integer >= 0, got -5"),
     (["train.checkpoint_interval=-1"], r"train.checkpoint_interval must be an integer >= 0"),
+    (["train.checkpoint_seconds=-1"], r"train.checkpoint_seconds must be a number of seconds >= 0"),
+    (["train.checkpoint_seconds=nan"], r"train.checkpoint_seconds must be a number of seconds >= 0"),
     (["train.eval_interval=-3"], r"train.eval_interval must be an integer >= 0"),
     (["eval.episodes=0"], r"eval.episodes must be an integer >= 1, got 0"),
     (["eval.max_steps=0"], r"eval.max_steps must be an integer >= 1 or null, got 0"),

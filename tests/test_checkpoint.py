@@ -250,3 +250,46 @@ def test_a_plain_data_gymnasium_env_is_restored_exactly_with_its_wrappers(tmp_pa
         assert same(list(first[:4]), list(second[:4]))
         if first[2] or first[3]:
             break
+
+
+class _FakeLoop:
+    """What the Checkpointer reads of a TrainingLoop: the step, and sync_clock before a periodic write."""
+
+    def __init__(self):
+        self.state = type("S", (), {"step": 0})()
+        self.agent = self.env = self.arbiter = None
+        self.synced = 0
+
+    def sync_clock(self):
+        self.synced += 1
+
+
+@pytest.mark.parametrize("interval, seconds, expected", [
+    (0, 10.0, [8, 18, 28, 38]),    # time cadence alone: the first step once 10 s passed since the last write
+    (5, 0.0, [5, 10, 15, 20, 25, 30, 35, 40, 45]),  # step cadence alone
+    (20, 10.0, [8, 18, 20, 30, 40]),  # both: whichever comes first, each write restarting the clock
+    (0, 0.0, []),                  # neither: only at the end
+])
+def test_checkpoint_cadence_in_steps_and_in_wall_time(monkeypatch, tmp_path, interval, seconds, expected):
+    from ibrl.experiment.outputs import Checkpointer
+
+    now = [0.0]
+    written = []
+    monkeypatch.setattr(ckpt, "save_checkpoint", lambda path, **kw: written.append(kw["state"].step))
+    cp = Checkpointer(tmp_path, {}, interval, seconds=seconds, clock=lambda: now[0])
+    loop = _FakeLoop()
+    cp.on_train_start(loop)
+    for step in range(1, 48):  # one second per step, a 3 s step at 5 (a slow evaluation)
+        now[0] += 3.0 if step == 5 else 1.0
+        loop.state.step = step
+        cp.on_step(loop)
+    assert written == expected and loop.synced == len(expected)
+    cp.enabled = False
+    now[0] += 100.0
+    cp.on_step(loop)
+    assert written == expected  # disabled: never written
+
+
+def test_the_default_run_checkpoints_on_the_time_cadence_only(tmp_path):
+    cfg = make_cfg("env=khepera")
+    assert cfg.train.checkpoint_interval == 0 and cfg.train.checkpoint_seconds == 60.0

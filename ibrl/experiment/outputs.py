@@ -15,6 +15,7 @@ never sees half a file.  A run directory as the ``ibrl`` command leaves it::
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -52,7 +53,16 @@ class EpisodeLogs(Callback):
 
 
 class Checkpointer(Callback):
-    """``checkpoint.ckpt`` every ``interval`` steps (0: never periodically) and when training stops.
+    """``checkpoint.ckpt`` on a step cadence, a wall-time cadence, and when training stops.
+
+    Periodic checkpoints come every ``interval`` steps (0: no step cadence)
+    and at the first step once ``seconds`` of wall time (the ``clock``'s)
+    passed since the last checkpoint or the start of training (0: no time
+    cadence), whichever comes first; the ``ibrl`` command's default is the
+    time cadence alone (``train.checkpoint_seconds: 60``), as Acme's
+    checkpointer does, so a run spends a bounded share of its time writing
+    its memory however fast it steps.  Which steps get a checkpoint never
+    changes the run: a checkpoint only reads the state.
 
     ``config`` is the run's resolved config (a dict, stored in the
     checkpoint); ``logs`` (an :class:`EpisodeLogs`) are written first.  When
@@ -63,12 +73,15 @@ class Checkpointer(Callback):
     """
 
     def __init__(self, out_dir, config: dict, interval: int = 0, logs: EpisodeLogs | None = None,
-                 enabled: bool = True):
+                 enabled: bool = True, seconds: float = 0.0, clock: Callable[[], float] = time.monotonic):
         self.out = Path(out_dir)
         self.config = config
         self.interval = int(interval or 0)
+        self.seconds = float(seconds or 0.0)
         self.logs = logs
         self.enabled = enabled
+        self.clock = clock
+        self._last = clock()
 
     @property
     def path(self) -> Path:
@@ -81,9 +94,16 @@ class Checkpointer(Callback):
             self.logs.write(loop)
         ckpt.save_checkpoint(self.path, config=self.config, agent=loop.agent, env=loop.env,
                              arbiter=loop.arbiter, state=loop.state)
+        self._last = self.clock()
+
+    def on_train_start(self, loop) -> None:
+        self._last = self.clock()
 
     def on_step(self, loop) -> None:
-        if self.interval and loop.state.step % self.interval == 0:
+        if not self.enabled:
+            return
+        if (self.interval and loop.state.step % self.interval == 0) or \
+                (self.seconds and self.clock() - self._last >= self.seconds):
             loop.sync_clock()
             self.write(loop)
 

@@ -151,7 +151,7 @@ class Run:
             ProgressLog(int(train.log_interval)),
             self.logs,
             Checkpointer(self.out, self.config_dict(), int(train.checkpoint_interval), self.logs,
-                         enabled=bool(cfg.output.checkpoint)),
+                         enabled=bool(cfg.output.checkpoint), seconds=float(train.get("checkpoint_seconds") or 0.0)),
             Plots(self.out, self.title, settings.figures) if cfg.output.plots else None,
             MetricsFile(self.out),
             self.status,

@@ -83,7 +83,10 @@ class TrainConf:
     eval_episodes: Optional[int] = None  # periodic eval episodes; None: as eval.episodes
     # periodic evaluations play at most eval_budget * eval_interval env steps each; None: no cap
     eval_budget: Optional[float] = None
-    checkpoint_interval: int = 1_000  # 0: only at the end (and on Ctrl-C)
+    # checkpoints: every checkpoint_interval steps (0: no step cadence) and whenever checkpoint_seconds of
+    # wall time passed since the last one (0: no time cadence); both 0: only at the end (and on Ctrl-C)
+    checkpoint_interval: int = 0
+    checkpoint_seconds: float = 60.0
     progress: bool = True  # tqdm bar (only on a terminal)
     log_interval: int = 1_000  # a log line every N steps; 0: none
     stop_at: Optional[int] = None  # checkpoint and stop at this step (resume later)

@@ -47,5 +47,8 @@ def check_run_settings(cfg: DictConfig) -> None:
     budget = OmegaConf.select(cfg, "train.eval_budget", default=None)
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, float)) or budget <= 0):
         problems.append(f"train.eval_budget must be a positive fraction of the training steps or null, got {budget!r}")
+    seconds = OmegaConf.select(cfg, "train.checkpoint_seconds", default=0.0)
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not seconds >= 0 or seconds == float("inf"):
+        problems.append(f"train.checkpoint_seconds must be a number of seconds >= 0 (0: no time cadence), got {seconds!r}")
     if problems:
         raise ConfigError("bad run settings: " + "; ".join(problems))
