@@ -26,6 +26,11 @@ import numpy as np
 from ibrl.core.compiled import AVAILABLE, Warmup, numba  # noqa: F401  (AVAILABLE: this path's switch, re-exported)
 
 
+#: "no permutation" and "skip nothing" for the row loops (globals: numba freezes them as constants)
+_NO_ROWS = np.empty(0, dtype=np.int64)
+_NO_SKIP = np.empty(0, dtype=np.bool_)
+
+
 def _build(points, leafsize):
     """``(perm, pts, starts, ends, children, box_lo, box_hi)``: the tree over ``points``; node 0 is the root.
 
@@ -140,19 +145,15 @@ def _radius_into(pts, perm, starts, ends, children, box_lo, box_hi, x, r2, min_r
             stack[top + 1] = left + 1
             top += 2
             continue
-        for i in range(starts[node], ends[node]):
-            row = perm[i]
-            if row < min_row:
-                continue
-            count = _propose(pts, i, offset + row, x, r2, out_ids, out_pts, count, labels, modulus, label)
+        count = _propose_rows(pts, perm, starts[node], ends[node], min_row, offset, x, r2, out_ids, out_pts, count,
+                              labels, modulus, label)
     return count
 
 
 def _scan_radius_into(points, x, r2, offset, out_ids, out_pts, count, labels, modulus, label):
     """:func:`_radius_into` by brute force over every row of ``points``."""
-    for i in range(points.shape[0]):
-        count = _propose(points, i, offset + i, x, r2, out_ids, out_pts, count, labels, modulus, label)
-    return count
+    return _propose_rows(points, _NO_ROWS, 0, points.shape[0], 0, offset, x, r2, out_ids, out_pts, count, labels,
+                         modulus, label)
 
 
 def _row_sq(points, i, x):
@@ -164,16 +165,33 @@ def _row_sq(points, i, x):
     return s
 
 
-def _propose(points, i, u, x, r2, out_ids, out_pts, count, labels, modulus, label):
-    """Append id ``u`` and row ``i`` of ``points`` to the outputs if within ``r2`` and of ``label``; the new count."""
-    if _row_sq(points, i, x) > r2:
-        return count
-    if labels.shape[0] and labels[u % modulus if modulus else u] != label:
-        return count
-    out_ids[count] = u
-    for j in range(x.shape[0]):
-        out_pts[count, j] = points[i, j]
-    return count + 1
+def _propose_rows(points, perm, first, last, min_row, offset, x, r2, out_ids, out_pts, count, labels, modulus, label):
+    """Append id ``offset + row`` and the point of each row ``first .. last - 1`` of ``points`` within ``r2`` and of
+    ``label`` (``row`` is ``perm[i]`` for row ``i``, or ``i`` when ``perm`` is empty; rows ``< min_row`` are
+    skipped); the new count.
+
+    One loop per leaf (or scan), its body written out: a compiled helper called per point with the output
+    arrays (inlined or not) was measured at about 10 times the cost of the distance itself.
+    """
+    d = x.shape[0]
+    for i in range(first, last):
+        row = perm[i] if perm.shape[0] else i
+        if row < min_row:
+            continue
+        s = 0.0
+        for j in range(d):  # _row_sq's order
+            g = points[i, j] - x[j]
+            s += g * g
+        if s > r2:
+            continue
+        u = offset + row
+        if labels.shape[0] and labels[u % modulus if modulus else u] != label:
+            continue
+        out_ids[count] = u
+        for j in range(d):
+            out_pts[count, j] = points[i, j]
+        count += 1
+    return count
 
 
 def _offer(best_sq, best_row, count, s, row):
@@ -212,26 +230,46 @@ def _knn_into(pts, perm, starts, ends, children, box_lo, box_hi, x, skip, offset
                 stack[top], stack[top + 1] = left, left + 1
             top += 2
             continue
-        for i in range(starts[node], ends[node]):
-            row = perm[i]
-            if skip[row]:
-                continue
-            count = _offer(best_sq, best_row, count, _row_sq(pts, i, x), offset + row)
+        count = _offer_rows(pts, perm, starts[node], ends[node], skip, offset, x, best_sq, best_row, count)
     return count
 
 
 def _scan_knn_into(points, x, offset, best_sq, best_row, count):
     """:func:`_knn_into` by brute force over every row of ``points``."""
-    for i in range(points.shape[0]):
-        count = _offer(best_sq, best_row, count, _row_sq(points, i, x), offset + i)
+    return _offer_rows(points, _NO_ROWS, 0, points.shape[0], _NO_SKIP, offset, x, best_sq, best_row, count)
+
+
+def _offer_rows(points, perm, first, last, skip, offset, x, best_sq, best_row, count):
+    """Offer ``(sq, offset + row)`` of rows ``first .. last - 1`` of ``points`` (``row``: ``perm[i]``, or ``i`` when
+    ``perm`` is empty; rows with ``skip[row]`` left out when ``skip`` is not empty) to the top-``k`` lists; the
+    new count.  As :func:`_propose_rows`, one loop with its body written out; :func:`_offer` is called only for a
+    sum that can enter the lists.
+    """
+    k = best_sq.shape[0]
+    d = x.shape[0]
+    for i in range(first, last):
+        row = perm[i] if perm.shape[0] else i
+        if skip.shape[0] and skip[row]:
+            continue
+        s = 0.0
+        for j in range(d):  # _row_sq's order
+            g = points[i, j] - x[j]
+            s += g * g
+        if count == k and s > best_sq[k - 1]:  # cannot enter (what _offer would decide first)
+            continue
+        count = _offer(best_sq, best_row, count, s, offset + row)
     return count
 
 
 def _rows_knn_into(points, rows, x, best_sq, best_row, count):
     """:func:`_knn_into` by brute force over the given ``rows`` of ``points``."""
+    k = best_sq.shape[0]
     for m in range(rows.shape[0]):
         row = rows[m]
-        count = _offer(best_sq, best_row, count, _row_sq(points, row, x), row)
+        s = _row_sq(points, row, x)
+        if count == k and s > best_sq[k - 1]:
+            continue
+        count = _offer(best_sq, best_row, count, s, row)
     return count
 
 
@@ -249,7 +287,7 @@ if AVAILABLE:
     _box_sq = numba.njit(cache=True, inline="always")(_box_sq)
     _offer = numba.njit(cache=True, inline="always")(_offer)
     _row_sq = numba.njit(cache=True, inline="always")(_row_sq)
-    _propose = numba.njit(cache=True, inline="always")(_propose)
+    _propose_rows, _offer_rows = numba.njit(cache=True)(_propose_rows), numba.njit(cache=True)(_offer_rows)
     _build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into = (
         numba.njit(cache=True)(f)
         for f in (_build, _radius_into, _scan_radius_into, _knn_into, _scan_knn_into, _rows_knn_into))
