@@ -1,6 +1,7 @@
 """Per-step cost on continuous observations: indexed rbf, mfec and binned nsm beside their brute-force references.
 
     python benchmarks/bench_continuous.py [--sizes 1000 10000 100000] [--steps 2000] [--backend auto]
+                                          [--structures NAME ...]
 
 A CartPole-v1 stream (random actions, episodes reset as they end, seed 0),
 encoded once up front (the encoder's cost is not the structure's), fills
@@ -32,6 +33,10 @@ time of this process, so a shared machine's other jobs count less):
   reach (``shrink=0``, the default before), whose candidates grow with N;
 * ``mfec w=2``: as ``mfec``, with the keys of ``agent.window=2`` (window
   points, 12 wide), the per-step window embedding included in the timed step.
+
+``--structures`` times only the structures named (the ratios then need
+each windowed one's unwindowed partner: ``rbf`` for ``window_rbf ...``,
+``mfec`` for ``mfec w=2``).
 
 The last table gives the issue's ratios (targets: windowed <= 2x
 unwindowed at N = 10^5, growth 10^4 -> 10^5 <= 2x): windowed against
@@ -170,6 +175,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--ref-steps", type=int, default=10)
     parser.add_argument("--backend", default="auto", choices=list(BACKENDS))
+    parser.add_argument("--structures", nargs="+", default=None, help="time only these rows (default: all)")
     args = parser.parse_args()
     total = max(args.sizes) + args.steps + args.ref_steps + 10
     space, stream = cartpole_stream(total)
@@ -178,18 +184,21 @@ def main() -> None:
         kdtree.KERNELS.wait()  # time the trees, not the brute-force answers a run gives while they compile
     bench_metric(RBFMetric, {"obs_scale": "robust"}, 300, 10, 1, space, stream)  # warms the index up
 
-    rows = []
-    for n in args.sizes:
-        rows.append(("rbf", n, *bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps,
-                                             space, stream)))
-        rows.append(("mfec", n, *bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend)))
-        rows.append(("nsm binned", n, *bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps,
-                                                    space, stream)))
-        rows.append(("window_rbf w=2", n, *bench_metric(lambda: WindowRBFMetric(window=2), {}, n, args.steps,
-                                                        args.ref_steps, space, stream)))
-        rows.append(("window_rbf w=2 fixed", n, *bench_metric(lambda: WindowRBFMetric(window=2, shrink=0.0), {}, n,
-                                                              args.steps, args.ref_steps, space, stream)))
-        rows.append(("mfec w=2", n, *bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend, 2)))
+    benches = {
+        "rbf": lambda n: bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps, space, stream),
+        "mfec": lambda n: bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend),
+        "nsm binned": lambda n: bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps, space, stream),
+        "window_rbf w=2": lambda n: bench_metric(lambda: WindowRBFMetric(window=2), {}, n, args.steps,
+                                                 args.ref_steps, space, stream),
+        "window_rbf w=2 fixed": lambda n: bench_metric(lambda: WindowRBFMetric(window=2, shrink=0.0), {}, n,
+                                                       args.steps, args.ref_steps, space, stream),
+        "mfec w=2": lambda n: bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend, 2),
+    }
+    chosen = args.structures or list(benches)
+    unknown = sorted(set(chosen) - set(benches))
+    if unknown:
+        parser.error(f"unknown structures {unknown}; choose from {list(benches)}")
+    rows = [(name, n, *benches[name](n)) for n in args.sizes for name in benches if name in chosen]
     print(f"backend {args.backend} ({resolve_backend(args.backend)}); µs per step (CartPole-v1 stream, "
           f"{args.steps} timed steps, {args.ref_steps} reference steps)")
     print(f"{'structure':<20} {'N':>8} {'fast µs':>10} {'reference µs':>14} {'speed-up':>9}")
@@ -203,9 +212,12 @@ def main() -> None:
           + " " + " ".join(f"{'growth ' + s:>20}" for s in steps) + " " + " ".join(f"{'/ plain N=' + str(n):>16}" for n in sizes))
     for name, plain in (("rbf", None), ("window_rbf w=2", "rbf"), ("window_rbf w=2 fixed", "rbf"), ("mfec", None),
                         ("mfec w=2", "mfec")):
+        if name not in chosen:
+            continue
         cost = " ".join(f"{fast[(name, n)] * 1e6:>12.1f}" for n in sizes)
         growth = " ".join(f"{fast[(name, b)] / fast[(name, a)]:>19.2f}x" for a, b in zip(sizes, sizes[1:]))
-        ratio = " ".join(f"{fast[(name, n)] / fast[(plain, n)]:>15.2f}x" if plain else f"{'':>16}" for n in sizes)
+        ratio = " ".join(f"{fast[(name, n)] / fast[(plain, n)]:>15.2f}x" if plain in chosen else f"{'':>16}"
+                         for n in sizes)
         print(f"{name:<20} {cost} {growth} {ratio}")
 
 

@@ -142,3 +142,20 @@ def test_joblib_sweep_equals_the_same_configs_run_singly(tmp_path):
         run(make_cfg(*MAZE, f"seed={seed}"), tmp_path / f"single{seed}")
         assert_same(by_seed[seed], snapshot(tmp_path / f"single{seed}"))
     assert by_seed[0]["chain.actions"] != by_seed[1]["chain.actions"]
+
+
+@pytest.mark.slow
+def test_checkpoints_on_the_time_cadence_change_nothing_and_resume_exactly(tmp_path):
+    """A checkpoint at every step (train.checkpoint_seconds below any step's time), stopped and resumed midway,
+    leaves the run bit-identical to one that never checkpoints before the end."""
+    from ibrl.experiment.app import execute
+
+    never = [*MAZE, "train.steps=240", "train.eval_interval=120", "train.checkpoint_interval=0",
+             "train.checkpoint_seconds=0"]
+    every = [*never[:-1], "train.checkpoint_seconds=1e-9"]
+    run(make_cfg(*never), tmp_path / "never")
+    assert run(make_cfg(*every, "train.stop_at=150"), tmp_path / "every") is None
+    execute(make_cfg(f"resume={tmp_path / 'every'}"), tmp_path / "x", [f"resume={tmp_path / 'every'}"])
+    one, two = snapshot(tmp_path / "never"), snapshot(tmp_path / "every")
+    assert "checkpoint_seconds: 1.0e-09" in two.pop("config.yaml") and one.pop("config.yaml")
+    assert_same(one, two)
