@@ -5,7 +5,7 @@
 # episodes every 5,000 steps and at the end: a POPGym episode is 50-200 steps, so evaluation costs
 # ~10% of training. metrics.json reports POPGym's normalised return (normalised_return_mean, max 1.0)
 # and the fraction of evaluation episodes played perfectly (solved_fraction).
-# One checkpoint, at the end (train.checkpoint_interval=0): an instance agent's checkpoint holds its whole chain.
+# One checkpoint, at the end (no step or time cadence): an instance agent's checkpoint holds its whole chain.
 defaults:
   - override /env: popgym
   - override /agent: nsm
@@ -18,6 +18,7 @@ train:
   steps: 100000
   eval_interval: 5000
   checkpoint_interval: 0
+  checkpoint_seconds: 0
   log_interval: 10000
 eval:
   episodes: 10
