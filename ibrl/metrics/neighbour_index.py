@@ -237,8 +237,11 @@ class RadiusIndex:
         sq = sq_dist(pts_buf[:count], x)  # the exact floats; the compiled sums only proposed
         near = sq <= r2
         cand, sq = cand[near], sq[near]
-        order = np.argsort(cand)
-        return cand[order], sq[order]
+        # ids ascending: the ids are distinct, so one sort of (id, position) packed in an int64 (about twice
+        # as fast as argsort and a gather); ids stay below 2**(63 - shift), i.e. 2**43 for a million candidates
+        shift = max(int(cand.shape[0] - 1).bit_length(), 1)
+        keys = np.sort((cand << shift) | np.arange(cand.shape[0], dtype=np.int64))
+        return keys >> shift, sq[keys & ((1 << shift) - 1)]
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in ("_ids_buf", "_pts_buf")}  # scratch
