@@ -22,7 +22,8 @@ arbiter:
 train:
   steps: 10000
   eval_interval: 1000
-  checkpoint_interval: 1000
+  checkpoint_interval: 0
+  checkpoint_seconds: 60
 eval:
   greedy: true
   use_starts: true
