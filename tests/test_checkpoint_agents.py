@@ -26,6 +26,7 @@ from ibrl.agents.presets import PRESETS
 from ibrl.core.registry import ESTIMATORS, METRICS, POLICIES, UPDATES
 from ibrl.core.state_io import encode
 from ibrl.experiment.build import make_env
+from ibrl.metrics import kdtree
 
 
 def instance(space_env, metric, update, policy="epsilon_greedy", estimator="weighted_mean", pool="global",
@@ -88,6 +89,10 @@ def state_of(agent) -> tuple[str, dict]:
 
 
 def check_round_trip(agent, env, tmp_path, train: int = 250, more: int = 150):
+    # the index's "auto" backend answers by brute force until the tree kernels finish compiling in the background,
+    # then builds its trees: let that switch happen before, not between the two drives compared below (their
+    # answers are the same either way, but the trees it keeps are part of the state compared)
+    kdtree.KERNELS.wait()
     drive(agent, env, train, seed=0)
     path = tmp_path / "agent.ibrl"
     agent.save(path)
