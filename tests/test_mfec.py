@@ -76,6 +76,30 @@ def test_episode_end_writes_discounted_returns_by_max():
     assert table.values[table.lookup(obs[0])] == 1.75
 
 
+@pytest.mark.parametrize("truncation", ["bootstrap", "terminal"])
+@pytest.mark.parametrize("terminated, truncated", [(False, True), (True, False), (True, True)])
+def test_a_time_limit_bootstraps_the_last_return_from_the_filled_tables(truncation, terminated, truncated):
+    box = spaces.Box(-20.0, 20.0, shape=(1,), dtype=np.float64)
+    agent = MFECAgent(box, spaces.Discrete(2), gamma=0.5, epsilon=0.0, obs_scale=None, fallback=1000.0,
+                      truncation=truncation, seed=0)
+    agent.tables[0].write(np.array([10.0]), 8.0, 1)  # the cut state's value: 8 by action 0; action 1's table is empty
+    agent.begin_episode(np.array([0.0]))
+    agent.step(np.array([10.0]), 1.0, terminated, truncated, executed_action=0)
+    written = agent.tables[0].values[agent.tables[0].lookup(np.array([0.0]))]
+    cut = truncated and not terminated and truncation == "bootstrap"
+    assert written == (1.0 + 0.5 * 8.0 if cut else 1.0)  # the empty table's fallback (1000) is not a return
+
+
+def test_the_first_cut_episode_bootstraps_from_zero_and_bad_truncation_raises():
+    box = spaces.Box(-20.0, 20.0, shape=(1,), dtype=np.float64)
+    agent = MFECAgent(box, spaces.Discrete(2), gamma=0.5, epsilon=0.0, obs_scale=None, seed=0)
+    agent.begin_episode(np.array([0.0]))
+    agent.step(np.array([1.0]), -1.0, False, True, executed_action=1)
+    assert agent.tables[1].values[0] == -1.0 and agent.tables[0].size == 0
+    with pytest.raises(ConfigError, match="truncation must be one of"):
+        MFECAgent(box, spaces.Discrete(2), truncation="cut")
+
+
 def test_full_table_evicts_the_least_recently_used():
     table = ECTable(1, 3)
     for clock, v in enumerate((0.0, 1.0, 2.0), start=1):

@@ -49,7 +49,7 @@ def test_written_values_are_the_returns(seed, n, gamma):
         if rng.random() < 0.5:  # terminated, else cut off (bootstrapped from the last estimate)
             ep[-1] = ep[-1][:3] + (True,)
         episodes.append(ep)
-    chain = drive(NStepReturnUpdate(n=n, gamma=gamma), episodes)
+    chain = drive(NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), episodes)
     t = 0
     for ep in episodes:
         for i, (a, g) in enumerate(expected(ep, n, gamma)):
@@ -75,6 +75,25 @@ def test_monte_carlo_waits_for_the_end_and_alpha_blends():
     np.testing.assert_allclose(chain.q_buf[:3, :].max(axis=1), [1.25, 1.5, 2.0])
 
 
+@pytest.mark.parametrize("n", [0, 1, 3])
+def test_a_cut_episode_bootstraps_from_the_estimate_capped_at_the_returns_written(n):
+    # Acrobot's case: -1 a step; at the cut, action 0 has no neighbour and reads the optimistic fallback 100
+    fallback_q, gamma = [100.0, -5.0], 0.5
+    finished = [(0, -1.0, [-3.0, -3.0], False), (1, -1.0, [0.0, 0.0], True)]  # returns -1.5, -1: the cap is -1
+    cut = [(0, -1.0, [-4.0, -4.0], False), (0, -1.0, fallback_q, False)]  # the cut, then end_episode
+    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0),
+                            (NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), 100.0)):
+        chain = drive(rule, [finished, cut])
+        last = chain.q_buf[chain.slot_of(4), 0]  # the cut episode's last transition (ids 3, 4, 5)
+        assert last == -1.0 + gamma * bootstrap
+        assert (last < -1.0) == (rule.bootstrap == "observed")  # the old rule wrote 49: above anything paid
+
+
+def test_the_first_cut_episode_bootstraps_from_zero_when_nothing_was_written():
+    chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, -1.0, [100.0, 100.0], False)]])
+    assert chain.q_buf[chain.slot_of(0), 0] == -1.0
+
+
 def test_parameters_are_checked():
     with pytest.raises(ConfigError, match="n must be"):
         NStepReturnUpdate(n=-1).validate()
@@ -82,3 +101,5 @@ def test_parameters_are_checked():
         MonteCarloUpdate(alpha=0).validate()
     with pytest.raises(ConfigError, match="gamma"):
         NStepReturnUpdate(gamma=2).validate()
+    with pytest.raises(ConfigError, match="bootstrap must be one of"):
+        MonteCarloUpdate(bootstrap="max").validate()

@@ -10,11 +10,19 @@ read from it:
 * empty table: ``fallback`` (optimistic by default, so every action gets
   tried).
 
-At the end of every episode (terminated *or* truncated: no bootstrap) each
-visited ``(state, action)`` gets its discounted return ``R_t``; a stored
-pair takes ``max(stored, R_t)``, a new one is inserted, evicting the least
-recently used entry (read as a neighbour or hit, or written) when the table
-is full.
+At the end of every episode each visited ``(state, action)`` gets its
+discounted return ``R_t``; a stored pair takes ``max(stored, R_t)``, a new
+one is inserted, evicting the least recently used entry (read as a
+neighbour or hit, or written) when the table is full.  A *terminated*
+episode's returns end at its last reward.  A *truncated* one (a time limit:
+the task went on) bootstraps its last return from the value of the state it
+was cut in, ``max_a Q_EC(s_T, a)`` over the actions whose table holds a row
+(``truncation="bootstrap"``, the default): the fallback of an empty table
+is an optimism for choosing actions, not an estimate of a return, and with
+no table filled yet the bootstrap is 0.  Without it (``"terminal"``, how
+MFEC wrote every episode before) a cut episode's last states read as if the
+task ended there: on Acrobot-v1 (-1 a step, cut at 500) the last steps of
+every failed episode get returns near -1, the best values the task can pay.
 
 The embedding is the encoded observation (its ``Box`` features put in
 robust standard deviations by ``obs_scale``, see
@@ -52,6 +60,9 @@ from ibrl.core.state_io import state_class
 from ibrl.metrics import kdtree
 from ibrl.metrics.neighbour_index import BACKENDS, PAD, TreeBlocks, sq_dist
 from ibrl.metrics.window_embedding import WindowEmbedding, check_window_params
+
+#: how an episode cut by a time limit writes its returns (MFECAgent's ``truncation``)
+TRUNCATIONS = ("bootstrap", "terminal")
 
 
 @state_class
@@ -248,6 +259,10 @@ class MFECAgent(BaseAgent):
         squared distance), the one-hot actions' weight, changes instead of
         lagged observations, and the running scale's warm-up (windows
         only; see :class:`ibrl.metrics.window_embedding.WindowEmbedding`).
+    truncation:
+        How an episode cut by a time limit writes its returns: ``"bootstrap"``
+        (from the cut state's value, see the module docstring) or
+        ``"terminal"`` (as if the episode had ended there).
     seed:
         Seeds the policy and the projection.
 
@@ -261,7 +276,7 @@ class MFECAgent(BaseAgent):
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
                  obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,
                  window: int = 1, window_decay: float = 1.0, action_weight: float = 0.5, differences: bool = True,
-                 scale_warmup: int = 500, seed: int | None = None):
+                 scale_warmup: int = 500, truncation: str = "bootstrap", seed: int | None = None):
         self.observation_space = observation_space
         self.action_space = action_space
         self.k = k
@@ -277,7 +292,10 @@ class MFECAgent(BaseAgent):
         self.action_weight = action_weight
         self.differences = differences
         self.scale_warmup = scale_warmup
+        self.truncation = truncation
         self.seed = seed
+        if truncation not in TRUNCATIONS:
+            raise ConfigError(f"mfec: truncation must be one of {', '.join(map(repr, TRUNCATIONS))}, got {truncation!r}")
         check_window_params("mfec", window, window_decay, action_weight, 0.0, "running", scale_warmup, "frozen",
                             projection_above, projection_dim)
         if not isinstance(differences, (bool, np.bool_)):
@@ -412,7 +430,8 @@ class MFECAgent(BaseAgent):
         self._rewards.append(reward)
         if terminated or truncated:
             if self.learning:
-                self._write_episode()
+                cut = truncated and not terminated and self.truncation == "bootstrap"
+                self._write_episode(self.bootstrap_value(key) if cut else 0.0)
             self._episode, self._rewards = [], []
             self._key = key if self._window is None else self._raw_key
             self._q = self.values_of(key)
@@ -420,8 +439,22 @@ class MFECAgent(BaseAgent):
             return int(np.argmax(self._q))
         return self._act(key)
 
-    def _write_episode(self) -> None:
-        ret = 0.0
+    def bootstrap_value(self, key: np.ndarray) -> float:
+        """``max_a Q_EC(key, a)`` over the actions whose table holds a row (0 if none does); marks nothing used.
+
+        What a truncated episode's last return bootstraps from: the fallback
+        of an empty table is left out (it values untried actions, and a
+        stored return is kept by ``max``: an optimistic bootstrap would stay).
+        """
+        filled = [a for a, table in enumerate(self.tables) if table.size]
+        if not filled:
+            return 0.0
+        q = self.values_of(key, mark=False)
+        return float(max(q[a] for a in filled))
+
+    def _write_episode(self, bootstrap: float = 0.0) -> None:
+        """Write the episode's returns, the last one ``reward + gamma * bootstrap`` (0: the episode ended)."""
+        ret = float(bootstrap)
         keys = [key for key, _ in self._episode]
         if self._window is not None and keys:  # raw windows, mapped in the current units
             keys = list(self._window.points(np.stack(keys)))

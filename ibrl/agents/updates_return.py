@@ -17,7 +17,19 @@ with next action ``a = a_{i+1}``, the return observed from it::
 
 A terminal step bootstraps from 0; an episode cut short (a time limit,
 ``end_episode`` without a terminal step) bootstraps its pending sums from
-the last estimate.  ``α = 1`` (the default) replaces the value.  Only the
+the last estimate: truncation is not termination, the task went on.
+
+What a bootstrap reads (``bootstrap``): ``max_b Q(s, b)`` is the policy's
+view, and an action without neighbours is valued there by the estimator's
+``fallback``, an optimism for choosing actions (100 in the ``kernel``
+preset), not an estimate of a return.  Bootstrapped into a return, it
+would be written as if the task had paid it: on Acrobot-v1 (-1 a step, cut
+at 500 steps) every cut episode's tail would read near +100, above any
+return the task pays.  ``"observed"`` (the default) caps the bootstrap at
+the largest return this rule has written so far (0 before any), which a
+weighted mean of written returns never exceeds, so only such optimism is
+cut; ``"estimate"`` bootstraps from ``max_b Q(s, b)`` as it is (the rule
+before the cap).  ``α = 1`` (the default) replaces the value.  Only the
 instance's own row moves: it is read again whenever it is a neighbour.
 Use a ``per_action`` pool (the ``kernel`` preset does), so ``Q(s, a)``
 averages the returns of neighbours that *took* ``a``; in a global pool the
@@ -41,25 +53,35 @@ from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
 
 
+#: what a bootstrapped return reads (NStepReturnUpdate's ``bootstrap``)
+BOOTSTRAPS = ("observed", "estimate")
+
+
 class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     """``Q[i, a_{i+1}] += α (G_i^{(n)} − Q[i, a_{i+1}])`` for every instance ``i`` (see the module docstring).
 
     ``n``: an int >= 0 (0: Monte-Carlo, the return to the episode's end);
-    ``gamma`` in [0, 1]; ``alpha`` in (0, 1].  ConfigError from ``validate()``.
+    ``gamma`` in [0, 1]; ``alpha`` in (0, 1]; ``bootstrap`` one of
+    :data:`BOOTSTRAPS` (see the module docstring).  ConfigError from ``validate()``.
     """
 
     _pending: list | tuple = ()  # transitions awaiting their return (a list from the first update on)
+    _ceiling: float | None = None  # the largest return written so far (the "observed" bootstrap's cap)
 
-    def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0):
+    def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
         self.gamma = gamma
         self.alpha = alpha
+        self.bootstrap = bootstrap
 
     def validate(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 0:
             raise ConfigError(f"{type(self).__name__}: n must be an integer >= 0 (0: Monte-Carlo), got {self.n!r}")
         _check_gamma(self.gamma)
         _check_rate("alpha", self.alpha)
+        if self.bootstrap not in BOOTSTRAPS:
+            raise ConfigError(f"{type(self).__name__}: bootstrap must be one of {', '.join(map(repr, BOOTSTRAPS))}, "
+                              f"got {self.bootstrap!r}")
 
     def _clear(self) -> None:
         self._pending: list[tuple[int, int, float]] = []  # (time id, next action, reward after it)
@@ -69,7 +91,16 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
         """Transitions of the running episode whose return is not written yet."""
         return len(self._pending)
 
+    def bootstrap_value(self, q_now: np.ndarray) -> float:
+        """What a return cut at an instance with estimate ``q_now`` bootstraps from (see ``bootstrap``)."""
+        value = max(q_now.tolist())
+        if self.bootstrap == "observed":
+            value = min(value, 0.0 if self._ceiling is None else self._ceiling)
+        return value
+
     def _write(self, chain, t: int, action: int, target: float) -> None:
+        if self._ceiling is None or target > self._ceiling:
+            self._ceiling = float(target)
         if chain.held(t):
             slot = chain.slot_of(t)
             q = float(chain.q_buf[slot, action])
@@ -81,7 +112,7 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
             self._write(chain, before, int(action), float(reward))
             return
         self._pending.append((before, int(action), float(reward)))
-        self._bootstrap = 0.0 if terminal else max(q_now.tolist())
+        self._bootstrap = 0.0 if terminal else self.bootstrap_value(q_now)
         if terminal:
             self._flush(chain)
         elif self.n and len(self._pending) == self.n:
@@ -109,10 +140,11 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
 class MonteCarloUpdate(NStepReturnUpdate):
     """:class:`NStepReturnUpdate` with ``n = 0``: every return is summed to the episode's end (MFEC's)."""
 
-    def __init__(self, n: int = 0, gamma: float = 0.99, alpha: float = 1.0):
+    def __init__(self, n: int = 0, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
         self.gamma = gamma
         self.alpha = alpha
+        self.bootstrap = bootstrap
 
 
 UPDATES.register("nstep", NStepReturnUpdate)
