@@ -46,6 +46,10 @@ class Preset:
     agent: dict = field(default_factory=dict)
     #: the metric's parameters (e.g. what a hard match compares)
     metric_params: dict = field(default_factory=dict)
+    #: the update rule's parameters (e.g. replay sweeps)
+    update_params: dict = field(default_factory=dict)
+    #: the policy's parameters (e.g. a novelty bonus's beta)
+    policy_params: dict = field(default_factory=dict)
 
     def params(self, box: str) -> dict:
         """The parameters this preset gives ``box`` (empty: the registered class's defaults)."""
@@ -82,6 +86,18 @@ PRESETS: dict[str, Preset] = {
                       "K = 8, plain mean, NSM update.",
                       metric="nsm", update="nsm", selector_params={"k": 8, "pool": "per_action"},
                       estimator="uniform_mean", metric_params={"match_action": False, "match_reward": False}),
+    # WNNM with the discrete Khepera room's best additions (docs/results/khepera): a novelty bonus
+    # beta / sqrt(1 + n(a)) in training and three backward sweeps of replay through each finished
+    # episode (gamma 0.8).  Box features are cut into 4 uniform bins (obs_bins; ignored on discrete
+    # spaces, so on env=khepera this is the discrete page's learner exactly).  On the continuous room
+    # (experiment=khepera_continuous) chosen on seeds 100-109: 7 of 10 seeds reach a start, as with
+    # novelty alone, but with more starts (1.2 against 0.7) and closer (268 against 350 mm)
+    # (docs/results/continuous).
+    "wnnm_novelty_replay": Preset("WNNM (weighted match, global pool of K = 8, eq. 2) with a novelty bonus (beta 0.5), "
+                                  "three sweeps of backward replay per episode (gamma 0.8), Box features in 4 bins.",
+                                  metric="wnnm", update="wnnm_replay", policy="novelty",
+                                  selector_params={"k": 8, "pool": "global"}, agent={"obs_bins": 4},
+                                  update_params={"sweeps": 3, "gamma": 0.8}, policy_params={"beta": 0.5}),
 }
 
 
@@ -129,3 +145,4 @@ PRESET_AGENTS = {name: preset_agent(name) for name in PRESETS}
 #: McCallum's NSM, Ribeiro & Hemerly's WNNM and the RBF kernel agent, as functions
 nsm_agent, wnnm_agent, kernel_agent = PRESET_AGENTS["nsm"], PRESET_AGENTS["wnnm"], PRESET_AGENTS["kernel"]
 nsm_obs_agent, window_kernel_agent = PRESET_AGENTS["nsm_obs"], PRESET_AGENTS["window_kernel"]
+wnnm_novelty_replay_agent = PRESET_AGENTS["wnnm_novelty_replay"]

@@ -378,9 +378,9 @@ def preset_yaml(name: str) -> str:
         *(["agent:"] if preset.agent or any(params.values()) else []),
         *[f"  {k}: {v}" for k, v in preset.agent.items()],
         *[f"  {box}: {flow(values)}" for box, values in params.items() if values],
-        # the metric's own group sits at the root: its parameters follow the group's option
-        *([f"metric: {flow({k: str(v).lower() if isinstance(v, bool) else v for k, v in preset.metric_params.items()})}"]
-          if preset.metric_params else []),
+        # the metric's, update's and policy's own groups sit at the root: their parameters follow the group's option
+        *[f"{box}: {flow({k: str(v).lower() if isinstance(v, bool) else v for k, v in preset.params(box).items()})}"
+          for box in ("metric", "update", "policy") if preset.params(box)],
     ]
     return "\n".join(lines) + "\n"
 

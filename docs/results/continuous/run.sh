@@ -9,7 +9,8 @@
 # popgym / acrobot (README, "Memory"): 90 more runs, about 2 h here (popgym needs `pip install popgym`).
 # noisy: POPGym's NoisyPositionOnlyCartPoleEasy, 20 runs, about 20 min.
 # cartpole_choose / acrobot_choose / popgym_choose / khepera_choose: the runs on seeds >= 100 that chose the settings
-# (README, "How the defaults were chosen"); no report is copied for them.
+# (README, "How the defaults were chosen"); no report is copied for them.  acrobot_choose10 / popgym_choose10 /
+# khepera_choose10: the same on seeds 100-109, after the time-limit bootstrap (README, "Time limits").
 # IBRL / IBRL_REPORT / SWEEP / JOBS override the commands, the sweep folder and the parallelism.
 # Every setting was chosen on seeds >= 100 (README.md).
 set -euo pipefail
@@ -37,6 +38,9 @@ declare -A ENV_ARGS=(
   [acrobot_choose]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
   [popgym_choose]="experiment=position_cartpole"
   [khepera_choose]="env=khepera_continuous"
+  [acrobot_choose10]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
+  [popgym_choose10]="experiment=position_cartpole"
+  [khepera_choose10]="env=khepera_continuous"
   [noisy]="experiment=position_cartpole env.id=popgym:popgym-NoisyPositionOnlyCartPoleEasy-v0"
 )
 # env | its seeds (default: the reported ones, 0-9)
@@ -45,6 +49,9 @@ declare -A SEEDS=(
   [acrobot_choose]="range(100,105)"
   [popgym_choose]="range(100,105)"
   [khepera_choose]="range(100,105)"
+  [acrobot_choose10]="range(100,110)"
+  [popgym_choose10]="range(100,110)"
+  [khepera_choose10]="range(100,110)"
 )
 # env | the figures of metrics.json that ibrl-report tabulates
 declare -A METRICS=(
@@ -70,6 +77,8 @@ VARIANTS=(
   "khepera|nsm_bins|agent=nsm agent.obs_bins=4"
   "khepera|random|agent=random"
   "khepera|wnnm_bins_novelty|agent=wnnm agent.obs_bins=4 policy=novelty"
+  # the experiment preset: wnnm on 4 bins, novelty (beta 0.5) and replay (3 sweeps, gamma 0.8), chosen on seeds 100-109
+  "khepera|khepera_continuous|experiment=khepera_continuous"
   # highway-env runs ~10 steps/s here (a shared 2-core machine): no binned nsm
   "highway|mfec|agent=mfec"
   "highway|kernel|agent=kernel"
@@ -119,6 +128,18 @@ VARIANTS=(
   # PositionOnlyCartPoleEasy: the window of windowed MFEC
   "popgym_choose|mfec_w2|agent=mfec_window"
   "popgym_choose|mfec_w3|agent=mfec_window agent.window=3"
+  # after the time-limit bootstrap (mfec truncation=bootstrap, mc/nstep bootstrap=observed), seeds 100-109
+  "acrobot_choose10|mfec|agent=mfec"
+  "acrobot_choose10|mfec_terminal|agent=mfec agent.truncation=terminal"
+  "acrobot_choose10|mfec_eps01|agent=mfec agent.epsilon=0.1"
+  "acrobot_choose10|mfec_k5|agent=mfec agent.k=5"
+  "cartpole_choose|kernel_k41|agent=kernel agent.selector.k=41"
+  "khepera_choose10|wnnm_bins_novelty|agent=wnnm agent.obs_bins=4 policy=novelty"
+  "khepera_choose10|wnnm_bins_novelty_replay|agent=wnnm agent.obs_bins=4 policy=novelty policy.beta=0.5 update=wnnm_replay update.sweeps=3 update.gamma=0.8"
+  "khepera_choose10|mfec|agent=mfec"
+  "popgym_choose10|mfec_w2|agent=mfec_window"
+  "popgym_choose10|mfec_w2_k11|agent=mfec_window agent.k=11"
+  "popgym_choose10|mfec_w2_gamma0995|agent=mfec_window agent.gamma=0.995"
 )
 
 for env in "${ENVS[@]}"; do
