@@ -9,7 +9,7 @@
 # popgym / acrobot (README, "Memory"): 90 more runs, about 2 h here (popgym needs `pip install popgym`).
 # noisy: POPGym's NoisyPositionOnlyCartPoleEasy, 20 runs, about 20 min.
 # cartpole_choose / acrobot_choose / popgym_choose / khepera_choose: the runs on seeds >= 100 that chose the settings
-# (README, "How the defaults were chosen"); no report is copied for them.  acrobot_choose10 / popgym_choose10 /
+# (README, "How the defaults were chosen"); no report is copied for them.  acrobot_choose10 /
 # khepera_choose10: the same on seeds 100-109, after the time-limit bootstrap (README, "Time limits").
 # IBRL / IBRL_REPORT / SWEEP / JOBS override the commands, the sweep folder and the parallelism.
 # Every setting was chosen on seeds >= 100 (README.md).
@@ -39,7 +39,6 @@ declare -A ENV_ARGS=(
   [popgym_choose]="experiment=position_cartpole"
   [khepera_choose]="env=khepera_continuous"
   [acrobot_choose10]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
-  [popgym_choose10]="experiment=position_cartpole"
   [khepera_choose10]="env=khepera_continuous"
   [noisy]="experiment=position_cartpole env.id=popgym:popgym-NoisyPositionOnlyCartPoleEasy-v0"
 )
@@ -50,7 +49,6 @@ declare -A SEEDS=(
   [popgym_choose]="range(100,105)"
   [khepera_choose]="range(100,105)"
   [acrobot_choose10]="range(100,110)"
-  [popgym_choose10]="range(100,110)"
   [khepera_choose10]="range(100,110)"
 )
 # env | the figures of metrics.json that ibrl-report tabulates
@@ -136,10 +134,6 @@ VARIANTS=(
   "cartpole_choose|kernel_k41|agent=kernel agent.selector.k=41"
   "khepera_choose10|wnnm_bins_novelty|agent=wnnm agent.obs_bins=4 policy=novelty"
   "khepera_choose10|wnnm_bins_novelty_replay|agent=wnnm agent.obs_bins=4 policy=novelty policy.beta=0.5 update=wnnm_replay update.sweeps=3 update.gamma=0.8"
-  "khepera_choose10|mfec|agent=mfec"
-  "popgym_choose10|mfec_w2|agent=mfec_window"
-  "popgym_choose10|mfec_w2_k11|agent=mfec_window agent.k=11"
-  "popgym_choose10|mfec_w2_gamma0995|agent=mfec_window agent.gamma=0.995"
 )
 
 for env in "${ENVS[@]}"; do
