@@ -126,6 +126,7 @@ VARIANTS=(
   # PositionOnlyCartPoleEasy: the window of windowed MFEC
   "popgym_choose|mfec_w2|agent=mfec_window"
   "popgym_choose|mfec_w3|agent=mfec_window agent.window=3"
+  "popgym_choose|mfec_w2_k11|agent=mfec_window agent.k=11"
   # after the time-limit bootstrap (mfec truncation=bootstrap, mc/nstep bootstrap=observed), seeds 100-109
   "acrobot_choose10|mfec|agent=mfec"
   "acrobot_choose10|mfec_terminal|agent=mfec agent.truncation=terminal"
