@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ibrl.agents.updates_return import MonteCarloUpdate, NStepReturnUpdate
+from ibrl.agents.updates_return import MonteCarloUpdate, NStepReturnUpdate, return_bound
 from ibrl.core import InstanceChain
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Neighbourhood
@@ -76,22 +76,22 @@ def test_monte_carlo_waits_for_the_end_and_alpha_blends():
 
 
 @pytest.mark.parametrize("n", [0, 1, 3])
-def test_a_cut_episode_bootstraps_from_the_estimate_capped_at_the_returns_written(n):
+def test_a_cut_episode_bootstraps_from_the_estimate_capped_at_what_the_rewards_can_pay(n):
     # Acrobot's case: -1 a step; at the cut, action 0 has no neighbour and reads the optimistic fallback 100
-    fallback_q, gamma = [100.0, -5.0], 0.5
-    finished = [(0, -1.0, [-3.0, -3.0], False), (1, -1.0, [0.0, 0.0], True)]  # returns -1.5, -1: the cap is -1
-    cut = [(0, -1.0, [-4.0, -4.0], False), (0, -1.0, fallback_q, False)]  # the cut, then end_episode
-    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0),
+    gamma = 0.5
+    cut = [(0, -1.0, [-4.0, -4.0], False), (0, -1.0, [100.0, -5.0], False)]  # the cut, then end_episode
+    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0 / (1 - gamma)),
                             (NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), 100.0)):
-        chain = drive(rule, [finished, cut])
-        last = chain.q_buf[chain.slot_of(4), 0]  # the cut episode's last transition (ids 3, 4, 5)
+        chain = drive(rule, [cut])
+        last = chain.q_buf[chain.slot_of(1), 0]  # the last transition's return: ids 0, 1, 2
         assert last == -1.0 + gamma * bootstrap
         assert (last < -1.0) == (rule.bootstrap == "observed")  # the old rule wrote 49: above anything paid
 
 
-def test_the_first_cut_episode_bootstraps_from_zero_when_nothing_was_written():
-    chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, -1.0, [100.0, 100.0], False)]])
-    assert chain.q_buf[chain.slot_of(0), 0] == -1.0
+def test_the_cap_is_a_function_of_the_chain_and_leaves_estimates_below_it():
+    chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, 2.0, [1.0, 3.0], False)]])
+    assert return_bound(chain, 0.5) == 4.0  # r_max 2 / (1 - 0.5); the first instance's reward 0 is not a transition
+    assert chain.q_buf[chain.slot_of(0), 0] == 2.0 + 0.5 * 3.0  # 3 <= 4: not capped
 
 
 def test_parameters_are_checked():

@@ -84,8 +84,9 @@ class WeightedMean(_MeanEstimator):
     returns the task actually pays, whatever their sign (a fixed +100 on a
     task paying -1 a step values every unvisited action above anything the
     task can pay).  The fallback is for choosing actions: the return rules
-    (``mc``, ``nstep``) cap what they bootstrap from at the largest return
-    they have written, so it is not carried back into the values as if paid.
+    (``mc``, ``nstep``) cap what they bootstrap from at ``r_max / (1 - gamma)``,
+    the most the chain's rewards could pay, so it is not carried back into the
+    values as if paid.
     With a compact metric (``rbf``) an instance farther than its reach from
     every stored one has no neighbours at all; the ``kernel`` presets set
     ``fallback=100`` (``1 / (1 - gamma)`` for rewards <= 1 at gamma 0.99) so

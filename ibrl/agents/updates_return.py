@@ -23,17 +23,15 @@ What a bootstrap reads (``bootstrap``): ``max_b Q(s, b)`` is the policy's
 view, and an action without neighbours is valued there by the estimator's
 ``fallback``, an optimism for choosing actions (100 in the ``kernel``
 preset), not an estimate of a return.  Bootstrapped into a return, it
-would be written as if the task had paid it: on Acrobot-v1 (-1 a step, cut
-at 500 steps) every cut episode's tail would read near +100, above any
-return the task pays.  ``"observed"`` (the default) caps the bootstrap at
-the largest return this rule has written so far (0 before any), which a
-weighted mean of written returns never exceeds, so only such optimism is
-cut; ``"estimate"`` bootstraps from ``max_b Q(s, b)`` as it is (the rule
-before the cap).  ``α = 1`` (the default) replaces the value.  Only the
-instance's own row moves: it is read again whenever it is a neighbour.
-Use a ``per_action`` pool (the ``kernel`` preset does), so ``Q(s, a)``
-averages the returns of neighbours that *took* ``a``; in a global pool the
-other actions' columns hold the instance's first estimates, never updated.
+would be written as if the task had paid it: on Acrobot-v1 (-1 a step, 0
+at the goal, cut at 500 steps) a cut episode's tail would read near +98,
+above any return the task pays.  ``"observed"`` (the default) caps the
+bootstrap at ``r_max / (1 - γ)``, the largest discounted return the
+rewards the chain holds could pay (``r_max``: the largest reward of a held
+transition; no cap at ``γ = 1`` or before any transition), a function of
+the chain alone, so a fresh rule on the same chain reads the same cap;
+``"estimate"`` bootstraps from ``max_b Q(s, b)`` as it is (the rule
+before the cap).
 
 Memory: the pending transitions of the running episode (at most ``n``,
 or the episode for ``mc``).  A second ``update`` for the same newest
@@ -57,6 +55,15 @@ from ibrl.core.registry import UPDATES
 BOOTSTRAPS = ("observed", "estimate")
 
 
+def return_bound(chain, gamma: float) -> float:
+    """``r_max / (1 - gamma)`` over the chain's held transitions (an episode's first instance has none); inf if none."""
+    used = min(chain.end, chain.physical_size)
+    reached = chain.actions_buf[:used] >= 0  # an episode's first instance (action -1) carries no reward
+    if not reached.any():
+        return float("inf")
+    return float(chain.rewards_buf[:used][reached].max()) / (1.0 - gamma)
+
+
 class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     """``Q[i, a_{i+1}] += α (G_i^{(n)} − Q[i, a_{i+1}])`` for every instance ``i`` (see the module docstring).
 
@@ -66,7 +73,6 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     """
 
     _pending: list | tuple = ()  # transitions awaiting their return (a list from the first update on)
-    _ceiling: float | None = None  # the largest return written so far (the "observed" bootstrap's cap)
 
     def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
@@ -91,16 +97,14 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
         """Transitions of the running episode whose return is not written yet."""
         return len(self._pending)
 
-    def bootstrap_value(self, q_now: np.ndarray) -> float:
+    def bootstrap_value(self, chain, q_now: np.ndarray) -> float:
         """What a return cut at an instance with estimate ``q_now`` bootstraps from (see ``bootstrap``)."""
         value = max(q_now.tolist())
-        if self.bootstrap == "observed":
-            value = min(value, 0.0 if self._ceiling is None else self._ceiling)
+        if self.bootstrap == "observed" and float(self.gamma) < 1.0:
+            value = min(value, return_bound(chain, float(self.gamma)))
         return value
 
     def _write(self, chain, t: int, action: int, target: float) -> None:
-        if self._ceiling is None or target > self._ceiling:
-            self._ceiling = float(target)
         if chain.held(t):
             slot = chain.slot_of(t)
             q = float(chain.q_buf[slot, action])
@@ -112,7 +116,7 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
             self._write(chain, before, int(action), float(reward))
             return
         self._pending.append((before, int(action), float(reward)))
-        self._bootstrap = 0.0 if terminal else self.bootstrap_value(q_now)
+        self._bootstrap = 0.0 if terminal else self.bootstrap_value(chain, q_now)
         if terminal:
             self._flush(chain)
         elif self.n and len(self._pending) == self.n:
