@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ibrl.agents.updates_return import MonteCarloUpdate, NStepReturnUpdate
+from ibrl.agents.updates_return import MonteCarloUpdate, NStepReturnUpdate, return_bound
 from ibrl.core import InstanceChain
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Neighbourhood
@@ -49,7 +49,7 @@ def test_written_values_are_the_returns(seed, n, gamma):
         if rng.random() < 0.5:  # terminated, else cut off (bootstrapped from the last estimate)
             ep[-1] = ep[-1][:3] + (True,)
         episodes.append(ep)
-    chain = drive(NStepReturnUpdate(n=n, gamma=gamma), episodes)
+    chain = drive(NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), episodes)
     t = 0
     for ep in episodes:
         for i, (a, g) in enumerate(expected(ep, n, gamma)):
@@ -75,6 +75,25 @@ def test_monte_carlo_waits_for_the_end_and_alpha_blends():
     np.testing.assert_allclose(chain.q_buf[:3, :].max(axis=1), [1.25, 1.5, 2.0])
 
 
+@pytest.mark.parametrize("n", [0, 1, 3])
+def test_a_cut_episode_bootstraps_from_the_estimate_capped_at_what_the_rewards_can_pay(n):
+    # Acrobot's case: -1 a step; at the cut, action 0 has no neighbour and reads the optimistic fallback 100
+    gamma = 0.5
+    cut = [(0, -1.0, [-4.0, -4.0], False), (0, -1.0, [100.0, -5.0], False)]  # the cut, then end_episode
+    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0 / (1 - gamma)),
+                            (NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), 100.0)):
+        chain = drive(rule, [cut])
+        last = chain.q_buf[chain.slot_of(1), 0]  # the last transition's return: ids 0, 1, 2
+        assert last == -1.0 + gamma * bootstrap
+        assert (last < -1.0) == (rule.bootstrap == "observed")  # the old rule wrote 49: above anything paid
+
+
+def test_the_cap_is_a_function_of_the_chain_and_leaves_estimates_below_it():
+    chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, 2.0, [1.0, 3.0], False)]])
+    assert return_bound(chain, 0.5) == 4.0  # r_max 2 / (1 - 0.5); the first instance's reward 0 is not a transition
+    assert chain.q_buf[chain.slot_of(0), 0] == 2.0 + 0.5 * 3.0  # 3 <= 4: not capped
+
+
 def test_parameters_are_checked():
     with pytest.raises(ConfigError, match="n must be"):
         NStepReturnUpdate(n=-1).validate()
@@ -82,3 +101,5 @@ def test_parameters_are_checked():
         MonteCarloUpdate(alpha=0).validate()
     with pytest.raises(ConfigError, match="gamma"):
         NStepReturnUpdate(gamma=2).validate()
+    with pytest.raises(ConfigError, match="bootstrap must be one of"):
+        MonteCarloUpdate(bootstrap="max").validate()

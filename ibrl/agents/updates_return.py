@@ -17,11 +17,21 @@ with next action ``a = a_{i+1}``, the return observed from it::
 
 A terminal step bootstraps from 0; an episode cut short (a time limit,
 ``end_episode`` without a terminal step) bootstraps its pending sums from
-the last estimate.  ``α = 1`` (the default) replaces the value.  Only the
-instance's own row moves: it is read again whenever it is a neighbour.
-Use a ``per_action`` pool (the ``kernel`` preset does), so ``Q(s, a)``
-averages the returns of neighbours that *took* ``a``; in a global pool the
-other actions' columns hold the instance's first estimates, never updated.
+the last estimate: truncation is not termination, the task went on.
+
+What a bootstrap reads (``bootstrap``): ``max_b Q(s, b)`` is the policy's
+view, and an action without neighbours is valued there by the estimator's
+``fallback``, an optimism for choosing actions (100 in the ``kernel``
+preset), not an estimate of a return.  Bootstrapped into a return, it
+would be written as if the task had paid it: on Acrobot-v1 (-1 a step, 0
+at the goal, cut at 500 steps) a cut episode's tail would read near +98,
+above any return the task pays.  ``"observed"`` (the default) caps the
+bootstrap at ``r_max / (1 - γ)``, the largest discounted return the
+rewards the chain holds could pay (``r_max``: the largest reward of a held
+transition; no cap at ``γ = 1`` or before any transition), a function of
+the chain alone, so a fresh rule on the same chain reads the same cap;
+``"estimate"`` bootstraps from ``max_b Q(s, b)`` as it is (the rule
+before the cap).
 
 Memory: the pending transitions of the running episode (at most ``n``,
 or the episode for ``mc``).  A second ``update`` for the same newest
@@ -41,25 +51,43 @@ from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
 
 
+#: what a bootstrapped return reads (NStepReturnUpdate's ``bootstrap``)
+BOOTSTRAPS = ("observed", "estimate")
+
+
+def return_bound(chain, gamma: float) -> float:
+    """``r_max / (1 - gamma)`` over the chain's held transitions (an episode's first instance has none); inf if none."""
+    used = min(chain.end, chain.physical_size)
+    reached = chain.actions_buf[:used] >= 0  # an episode's first instance (action -1) carries no reward
+    if not reached.any():
+        return float("inf")
+    return float(chain.rewards_buf[:used][reached].max()) / (1.0 - gamma)
+
+
 class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     """``Q[i, a_{i+1}] += α (G_i^{(n)} − Q[i, a_{i+1}])`` for every instance ``i`` (see the module docstring).
 
     ``n``: an int >= 0 (0: Monte-Carlo, the return to the episode's end);
-    ``gamma`` in [0, 1]; ``alpha`` in (0, 1].  ConfigError from ``validate()``.
+    ``gamma`` in [0, 1]; ``alpha`` in (0, 1]; ``bootstrap`` one of
+    :data:`BOOTSTRAPS` (see the module docstring).  ConfigError from ``validate()``.
     """
 
     _pending: list | tuple = ()  # transitions awaiting their return (a list from the first update on)
 
-    def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0):
+    def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
         self.gamma = gamma
         self.alpha = alpha
+        self.bootstrap = bootstrap
 
     def validate(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 0:
             raise ConfigError(f"{type(self).__name__}: n must be an integer >= 0 (0: Monte-Carlo), got {self.n!r}")
         _check_gamma(self.gamma)
         _check_rate("alpha", self.alpha)
+        if self.bootstrap not in BOOTSTRAPS:
+            raise ConfigError(f"{type(self).__name__}: bootstrap must be one of {', '.join(map(repr, BOOTSTRAPS))}, "
+                              f"got {self.bootstrap!r}")
 
     def _clear(self) -> None:
         self._pending: list[tuple[int, int, float]] = []  # (time id, next action, reward after it)
@@ -68,6 +96,13 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     def pending(self) -> int:
         """Transitions of the running episode whose return is not written yet."""
         return len(self._pending)
+
+    def bootstrap_value(self, chain, q_now: np.ndarray) -> float:
+        """What a return cut at an instance with estimate ``q_now`` bootstraps from (see ``bootstrap``)."""
+        value = max(q_now.tolist())
+        if self.bootstrap == "observed" and float(self.gamma) < 1.0:
+            value = min(value, return_bound(chain, float(self.gamma)))
+        return value
 
     def _write(self, chain, t: int, action: int, target: float) -> None:
         if chain.held(t):
@@ -81,7 +116,7 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
             self._write(chain, before, int(action), float(reward))
             return
         self._pending.append((before, int(action), float(reward)))
-        self._bootstrap = 0.0 if terminal else max(q_now.tolist())
+        self._bootstrap = 0.0 if terminal else self.bootstrap_value(chain, q_now)
         if terminal:
             self._flush(chain)
         elif self.n and len(self._pending) == self.n:
@@ -109,10 +144,11 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
 class MonteCarloUpdate(NStepReturnUpdate):
     """:class:`NStepReturnUpdate` with ``n = 0``: every return is summed to the episode's end (MFEC's)."""
 
-    def __init__(self, n: int = 0, gamma: float = 0.99, alpha: float = 1.0):
+    def __init__(self, n: int = 0, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
         self.gamma = gamma
         self.alpha = alpha
+        self.bootstrap = bootstrap
 
 
 UPDATES.register("nstep", NStepReturnUpdate)
