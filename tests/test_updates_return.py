@@ -80,7 +80,7 @@ def test_a_cut_episode_bootstraps_from_the_estimate_capped_at_what_the_rewards_c
     # Acrobot's case: -1 a step; at the cut, action 0 has no neighbour and reads the optimistic fallback 100
     gamma = 0.5
     cut = [(0, -1.0, [-4.0, -4.0], False), (0, -1.0, [100.0, -5.0], False)]  # the cut, then end_episode
-    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0 / (1 - gamma)),
+    for rule, bootstrap in ((NStepReturnUpdate(n=n, gamma=gamma), -1.0),  # r_max -1 < 0: one step and the end
                             (NStepReturnUpdate(n=n, gamma=gamma, bootstrap="estimate"), 100.0)):
         chain = drive(rule, [cut])
         last = chain.q_buf[chain.slot_of(1), 0]  # the last transition's return: ids 0, 1, 2
@@ -92,6 +92,13 @@ def test_the_cap_is_a_function_of_the_chain_and_leaves_estimates_below_it():
     chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, 2.0, [1.0, 3.0], False)]])
     assert return_bound(chain, 0.5) == 4.0  # r_max 2 / (1 - 0.5); the first instance's reward 0 is not a transition
     assert chain.q_buf[chain.slot_of(0), 0] == 2.0 + 0.5 * 3.0  # 3 <= 4: not capped
+
+
+def test_with_only_negative_rewards_the_cap_is_the_largest_reward_not_the_endless_sum():
+    # -1/(1 - gamma) = -2 is the least -1-a-step pays, not the most: a return of one step and the end pays -1
+    chain = drive(MonteCarloUpdate(gamma=0.5), [[(0, -1.0, [-1.5, -1.5], False), (0, -3.0, [-1.2, -1.2], False)]])
+    assert return_bound(chain, 0.5) == -1.0
+    assert return_bound(chain, 0.5) >= max(-1.0, -3.0 + 0.5 * -1.0)  # above every return the chain's episode paid
 
 
 def test_parameters_are_checked():

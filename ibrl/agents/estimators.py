@@ -84,8 +84,8 @@ class WeightedMean(_MeanEstimator):
     returns the task actually pays, whatever their sign (a fixed +100 on a
     task paying -1 a step values every unvisited action above anything the
     task can pay).  The fallback is for choosing actions: the return rules
-    (``mc``, ``nstep``) cap what they bootstrap from at ``r_max / (1 - gamma)``,
-    the most the chain's rewards could pay, so it is not carried back into the
+    (``mc``, ``nstep``) cap what they bootstrap from at the most the chain's
+    rewards could pay (``r_max / (1 - gamma)``, or ``r_max`` if negative), so it is not carried back into the
     values as if paid.
     With a compact metric (``rbf``) an instance farther than its reach from
     every stored one has no neighbours at all; the ``kernel`` presets set

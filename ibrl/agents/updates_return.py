@@ -26,9 +26,12 @@ preset), not an estimate of a return.  Bootstrapped into a return, it
 would be written as if the task had paid it: on Acrobot-v1 (-1 a step, 0
 at the goal, cut at 500 steps) a cut episode's tail would read near +98,
 above any return the task pays.  ``"observed"`` (the default) caps the
-bootstrap at ``r_max / (1 - γ)``, the largest discounted return the
-rewards the chain holds could pay (``r_max``: the largest reward of a held
-transition; no cap at ``γ = 1`` or before any transition), a function of
+bootstrap at the largest discounted return the rewards the chain holds
+could pay (``r_max``: the largest reward of a held transition): ``r_max /
+(1 - γ)`` when ``r_max >= 0``, and ``r_max`` itself when every reward is
+negative (one step, then the episode ends: on Acrobot, before the goal was
+ever reached, -1, not the -100 of never ending); no cap at ``γ = 1`` or
+before any transition.  It is a function of
 the chain alone, so a fresh rule on the same chain reads the same cap;
 ``"estimate"`` bootstraps from ``max_b Q(s, b)`` as it is (the rule
 before the cap).
@@ -56,12 +59,19 @@ BOOTSTRAPS = ("observed", "estimate")
 
 
 def return_bound(chain, gamma: float) -> float:
-    """``r_max / (1 - gamma)`` over the chain's held transitions (an episode's first instance has none); inf if none."""
+    """The most a return could be, given the chain's held rewards: ``r_max / (1 - gamma)``, or ``r_max`` if negative.
+
+    ``r_max`` is the largest reward of a held transition (an episode's first
+    instance has none); inf if there is none.  A return is at least one
+    reward and may end after it, so with only negative rewards the bound is
+    ``r_max``, not ``r_max / (1 - gamma)`` (which is the *least* such rewards pay).
+    """
     used = min(chain.end, chain.physical_size)
     reached = chain.actions_buf[:used] >= 0  # an episode's first instance (action -1) carries no reward
     if not reached.any():
         return float("inf")
-    return float(chain.rewards_buf[:used][reached].max()) / (1.0 - gamma)
+    r_max = float(chain.rewards_buf[:used][reached].max())
+    return r_max / (1.0 - gamma) if r_max >= 0 else r_max
 
 
 class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
