@@ -1,7 +1,7 @@
 """The recurrent deep baseline on POPGym: sb3-contrib's RecurrentPPO (LSTM) at ibrl's budgets and seeds.
 
     python benchmarks/deep_baseline.py [--tasks RepeatFirstEasy RepeatPreviousEasy ... | easy]
-        [--budgets 10000 100000] [--seeds 0 1 ... 9] [--eval-episodes 100] [--settings sb3c-defaults | small]
+        [--budgets 10000 100000] [--seeds 0 1 ... 9] [--eval-episodes 100] [--settings sb3c-defaults | small | trained]
         [--csv docs/results/popgym/deep_baseline.csv] [--shard K/N] [--table-only] [--markdown]
 
 Needs the ``deep`` extra (``pip install torch==2.13.0`` first where a CPU
@@ -11,11 +11,14 @@ For every task and seed, one RecurrentPPO run (``MlpLstmPolicy``; with
 ``--settings sb3c-defaults``, the default, sb3-contrib's defaults,
 :data:`HYPERPARAMETERS`; with ``--settings small``, 16 envs per rollout, 2
 epochs and a 64-unit LSTM, :data:`SMALL`, about 30 times cheaper per env
-step) trains up to the largest budget; at each budget on the way (learning continues from where it
+step; with ``--settings trained``, :data:`TRAINED`, 8 times ``small``'s
+gradient steps per env step at about its cost, the LSTM run over whole
+training sequences) trains up to the largest budget; at each budget on the way (learning continues from where it
 stopped, so the 10^4 row is the first 10^4 steps of the 10^5 run) the
 policy plays ``--eval-episodes`` greedy episodes (``deterministic=True``, the
 LSTM state carried through the episode) on a fresh env, episode ``k`` reset
-with seed ``seed + 1_000_000 + k`` as ibrl's evaluation does.  The figure is
+with seed ``1_000_000 + 10_000 * seed + k``, the episodes of ibrl's own
+evaluation of that seed (a test holds the two schemes equal).  The figure is
 POPGym's normalised return: POPGym scales each task's rewards so that the
 undiscounted episode return is at most 1.0, so it is the mean episode
 return.
@@ -100,8 +103,15 @@ SETTINGS = "sb3c-defaults"
 #: on seeds 100 and 101 only (docs/results/popgym/deep_baseline.md).
 SMALL: dict[str, Any] = {**HYPERPARAMETERS, "n_envs": 16, "batch_size": 1024, "n_epochs": 2,
                          "lstm_hidden_size": 64}
+#: ``--settings trained``: many more gradient steps per env step than ``small``, made affordable by
+#: running the LSTM over each training sequence in one call (:func:`whole_sequence_policy`; the same
+#: function as sb3-contrib's per-step loop, tested). 8 envs x 64 steps = 512 steps per rollout, 4 epochs
+#: of 2 minibatches of 256: 8 gradient steps per 512 env steps, 1,568 in 10^5 (``small``: 196).
+#: Chosen on seeds 100-102 only (docs/results/popgym/deep_baseline.md, deep_baseline_selection.csv).
+TRAINED: dict[str, Any] = {**HYPERPARAMETERS, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 4,
+                           "learning_rate": 1e-3, "lstm_hidden_size": 128, "whole_sequence_lstm": True}
 #: ``--settings`` name -> RecurrentPPO's settings; the name goes into the CSV's ``settings`` column
-PROFILES: dict[str, dict[str, Any]] = {SETTINGS: HYPERPARAMETERS, "small": SMALL}
+PROFILES: dict[str, dict[str, Any]] = {SETTINGS: HYPERPARAMETERS, "small": SMALL, "trained": TRAINED}
 
 COLUMNS = (
     "task", "seed", "budget", "env_steps", "normalised_return_mean", "normalised_return_std", "solved_fraction",
@@ -179,6 +189,38 @@ def make_task_env(task: str, adapter: str | None = None):
         if isinstance(env.action_space, spaces.MultiDiscrete):
             env = DiscreteAction(env)
     return FlattenObservation(FirstStepFlag(env))
+
+
+# ------------------------------------------------------------------------------------- policy
+def whole_sequence_policy():
+    """sb3-contrib's ``RecurrentActorCriticPolicy`` with the LSTM run over each training sequence in one call.
+
+    sb3-contrib cuts the rollout into sequences at episode starts, so in an
+    update every sequence has its episode start (if any) at its first step,
+    and sb3-contrib's ``_process_sequence`` then steps the LSTM one time step
+    at a time in Python (its one-call path applies only when no step starts an
+    episode). Zeroing the states of the sequences that start an episode and
+    then running the LSTM over the whole sequence is the same function
+    (padding comes after each sequence's last step, so it changes no real
+    output); sequences with a later start fall back to sb3-contrib's loop.
+    Built on call, so that importing this script needs no torch.
+    """
+    import torch as th
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    class WholeSequenceLstmPolicy(RecurrentActorCriticPolicy):
+        @staticmethod
+        def _process_sequence(features, lstm_states, episode_starts, lstm):
+            n_seq = lstm_states[0].shape[1]
+            starts = episode_starts.reshape((n_seq, -1)).swapaxes(0, 1)
+            if starts.shape[0] == 1 or not th.all(starts[1:] == 0.0):
+                return RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+            keep = (1.0 - starts[0]).view(1, n_seq, 1)
+            sequence = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
+            output, states = lstm(sequence, (lstm_states[0] * keep, lstm_states[1] * keep))
+            return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), states
+
+    return WholeSequenceLstmPolicy
 
 
 # ------------------------------------------------------------------------------------ evaluation
@@ -312,10 +354,11 @@ def train_and_evaluate(task: str, seed: int, budgets: Sequence[int], eval_episod
         env.reset(seed=seed)
     else:  # sb3 seeds env i with seed + i at the first reset
         env = DummyVecEnv([lambda: make_task_env(task)] * hyper["n_envs"])
-    settings = {k: v for k, v in hyper.items() if k not in ("policy", "n_envs", "net_arch")}
+    settings = {k: v for k, v in hyper.items() if k not in ("policy", "n_envs", "net_arch", "whole_sequence_lstm")}
     policy_kwargs = {k: settings.pop(k) for k in ("lstm_hidden_size", "n_lstm_layers", "shared_lstm",
                                                    "enable_critic_lstm")}
-    model = RecurrentPPO(hyper["policy"], env, seed=seed, device="cpu", verbose=0,
+    policy = whole_sequence_policy() if hyper.get("whole_sequence_lstm") else hyper["policy"]
+    model = RecurrentPPO(policy, env, seed=seed, device="cpu", verbose=0,
                          policy_kwargs=policy_kwargs, **settings)
     adapter, libs, trained = env_adapter(), versions(), 0.0
     for budget in sorted(budgets):
@@ -381,7 +424,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS))
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--settings", choices=sorted(PROFILES), default=SETTINGS,
-                        help="RecurrentPPO's settings: sb3-contrib's defaults or 'small' (cheaper per env step)")
+                        help="RecurrentPPO's settings: sb3-contrib's defaults, 'small' (cheaper per env step) or "
+                             "'trained' (more gradient steps per env step at small's cost)")
     parser.add_argument("--csv", type=Path, default=DEFAULT_CSV)
     parser.add_argument("--shard", default="0/1", metavar="K/N",
                         help="run only the K-th of every N (seed, task) runs, for N processes sharing one CSV")

@@ -221,3 +221,64 @@ def test_small_settings_run_sixteen_envs_and_are_their_own_rows(deep, tmp_path, 
     assert "small" in deep.table(rows) and deep.SETTINGS in deep.table(rows)
     with pytest.raises(SystemExit):
         deep.main(args[:-1] + ["tiny"])  # an unknown profile is refused by argparse
+
+
+def test_whole_sequence_lstm_is_sb3_contribs_per_step_loop(deep):
+    """The one-call LSTM gives sb3-contrib's outputs, states and gradients on update-shaped sequences."""
+    torch = pytest.importorskip("torch", reason="the deep extra (sb3-contrib, torch) is not installed")
+    pytest.importorskip("sb3_contrib", reason="the deep extra (sb3-contrib, torch) is not installed")
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    fast = deep.whole_sequence_policy()._process_sequence
+    slow = RecurrentActorCriticPolicy._process_sequence
+    torch.manual_seed(0)
+    lstm = torch.nn.LSTM(5, 7, num_layers=2)
+    n_seq, length = 6, 9
+    # as an update's minibatch: an episode starts only at a sequence's first step, or nowhere (a rollout's
+    # first sequence continues an episode from its stored state)
+    starts = torch.zeros(n_seq, length)
+    starts[[0, 2, 3], 0] = 1.0
+    results = []
+    for process in (fast, slow):
+        features = torch.randn(n_seq * length, 5, generator=torch.Generator().manual_seed(1), requires_grad=True)
+        states = tuple(torch.randn(2, n_seq, 7, generator=torch.Generator().manual_seed(s)) for s in (2, 3))
+        lstm.zero_grad()
+        out, (h, c) = process(features, states, starts.reshape(-1), lstm)
+        (out.square().sum() + h.sum() + c.sum()).backward()
+        results.append((out.detach(), h.detach(), c.detach(), features.grad, lstm.weight_hh_l0.grad.clone()))
+    for a, b in zip(*results):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    # a start after a sequence's first step (never in sb3-contrib's updates) takes sb3-contrib's own loop
+    starts[1, 4] = 1.0
+    features = torch.randn(n_seq * length, 5)
+    states = (torch.zeros(2, n_seq, 7), torch.zeros(2, n_seq, 7))
+    torch.testing.assert_close(fast(features, states, starts.reshape(-1), lstm)[0],
+                               slow(features, states, starts.reshape(-1), lstm)[0])
+
+
+@pytest.mark.slow
+def test_trained_settings_run_the_whole_sequence_policy(deep, tmp_path, monkeypatch):
+    pytest.importorskip("sb3_contrib", reason="the deep extra (sb3-contrib, torch) is not installed")
+    pytest.importorskip("popgym")
+    import sb3_contrib
+
+    made = []
+    real = sb3_contrib.RecurrentPPO
+
+    def recording(*a, **k):
+        model = real(*a, **k)
+        made.append(model)
+        return model
+
+    monkeypatch.setattr(sb3_contrib, "RecurrentPPO", recording)
+    path = tmp_path / "deep.csv"
+    args = ["--tasks", "RepeatFirstEasy", "--budgets", "64", "--seeds", "0", "--eval-episodes", "2",
+            "--csv", str(path), "--settings", "trained"]
+    assert deep.main(args) == 0
+    (model,) = made
+    hyper = deep.TRAINED
+    assert type(model.policy).__name__ == "WholeSequenceLstmPolicy"
+    assert (model.n_envs, model.n_steps, model.batch_size, model.n_epochs) == (
+        hyper["n_envs"], hyper["n_steps"], hyper["batch_size"], hyper["n_epochs"])
+    rows = deep.read_rows(path)
+    assert [(r["settings"], int(r["env_steps"])) for r in rows] == [("trained", hyper["n_envs"] * hyper["n_steps"])]
