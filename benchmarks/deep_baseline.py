@@ -107,7 +107,7 @@ SMALL: dict[str, Any] = {**HYPERPARAMETERS, "n_envs": 16, "batch_size": 1024, "n
 #: running the LSTM over each training sequence in one call (:func:`whole_sequence_policy`; the same
 #: function as sb3-contrib's per-step loop, tested). 8 envs x 64 steps = 512 steps per rollout, 4 epochs
 #: of 2 minibatches of 256: 8 gradient steps per 512 env steps, 1,568 in 10^5 (``small``: 196).
-#: Chosen on seeds 100-102 only (docs/results/popgym/deep_baseline.md, deep_baseline_selection.csv).
+#: Chosen over one other candidate on seeds 100-102 only (docs/results/popgym/select_deep.py, deep_baseline.md).
 TRAINED: dict[str, Any] = {**HYPERPARAMETERS, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 4,
                            "learning_rate": 1e-3, "lstm_hidden_size": 128, "whole_sequence_lstm": True}
 #: ``--settings`` name -> RecurrentPPO's settings; the name goes into the CSV's ``settings`` column

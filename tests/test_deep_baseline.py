@@ -282,3 +282,22 @@ def test_trained_settings_run_the_whole_sequence_policy(deep, tmp_path, monkeypa
         hyper["n_envs"], hyper["n_steps"], hyper["batch_size"], hyper["n_epochs"])
     rows = deep.read_rows(path)
     assert [(r["settings"], int(r["env_steps"])) for r in rows] == [("trained", hyper["n_envs"] * hyper["n_steps"])]
+
+
+def test_profile_selection_judges_candidates_on_the_rows_all_of_them_ran():
+    spec = importlib.util.spec_from_file_location("select_deep", ROOT / "docs" / "results" / "popgym" / "select_deep.py")
+    select = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(select)
+    last = str(select.BUDGETS[-1])
+
+    def row(name, task, seed, value, budget=last):
+        return {"settings": name, "task": task, "seed": str(seed), "budget": budget, "normalised_return_mean": str(value)}
+
+    rows = [row("select-a", "T", 100, 0.0), row("select-a", "T", 101, 0.2), row("select-a", "T", 102, 1.0),
+            row("select-b", "T", 100, 0.1), row("select-b", "T", 101, 0.3),  # b did not run seed 102
+            row("select-b", "T", 102, 9.0, budget="10000"), row("small", "T", 102, 9.0)]
+    means = select.pick(rows, ["select-a", "select-b"])
+    assert means == {"select-a": (pytest.approx(0.1), 2), "select-b": (pytest.approx(0.2), 2)}
+    assert min(select.SEEDS) >= 100
+    with pytest.raises(SystemExit):
+        select.main(["--seeds", "3", "--table-only"])  # a reported seed never chooses settings
