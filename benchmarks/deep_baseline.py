@@ -316,6 +316,10 @@ def _rewrite(path: Path, rows: list[dict[str, str]]) -> None:
     writer.writerows(rows)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        if hasattr(os, "fchmod"):  # mkstemp makes the file private (0600): give the CSV a plain file's mode
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(buf.getvalue())
             fh.flush()

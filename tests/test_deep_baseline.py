@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,10 @@ def test_rows_append_atomically_and_are_skipped_when_done(deep, tmp_path, monkey
     deep.append_row(path, _row(deep, seed=1, normalised_return_mean="0.7"))
     rows = deep.read_rows(path)
     assert [r["seed"] for r in rows] == ["0", "1"]
+    if os.name == "posix":  # a plain file's mode, not mkstemp's private 0600
+        umask = os.umask(0)
+        os.umask(umask)
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask
     assert deep.done_keys(rows, eval_episodes=3) == {("RepeatFirstEasy", 0, 10), ("RepeatFirstEasy", 1, 10)}
     assert deep.done_keys(rows, eval_episodes=100) == set()  # another evaluation is not the same row
 
