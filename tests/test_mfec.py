@@ -186,3 +186,16 @@ def test_mfec_learns_cartpole_with_its_defaults_from_the_cli_preset():
     assert _train_and_eval(agent, "CartPole-v1", 8_000, seed=101) > 140.0
     python_api = make_agent("mfec", env.observation_space, env.action_space, seed=101)
     assert (python_api.k, python_api.obs_scale) == (agent.k, agent.obs_scale)  # the Python API has the same defaults
+
+
+def test_an_agent_saved_before_the_truncation_option_goes_on_with_the_rule_it_ran():
+    box = spaces.Box(-20.0, 20.0, shape=(1,), dtype=np.float64)
+    agent = MFECAgent(box, spaces.Discrete(2), gamma=0.5, epsilon=0.0, obs_scale=None, seed=0)
+    agent.tables[0].write(np.array([10.0]), 8.0, 1)
+    old = pickle.loads(pickle.dumps(agent))
+    del old.__dict__["truncation"]  # what a state file written before the option holds
+    assert old.truncation == "terminal" and old.get_params()["truncation"] == "terminal"
+    old.begin_episode(np.array([0.0]))
+    old.step(np.array([10.0]), 1.0, False, True, executed_action=0)  # a cut: the old rule wrote the reward alone
+    assert old.tables[0].values[old.tables[0].lookup(np.array([0.0]))] == 1.0
+    assert agent.truncation == "bootstrap"

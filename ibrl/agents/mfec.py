@@ -272,6 +272,9 @@ class MFECAgent(BaseAgent):
         Naming the first invalid parameter.
     """
 
+    #: an agent loaded from a state file written before ``truncation`` existed goes on with the rule it ran
+    truncation = "terminal"
+
     def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
                  obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,

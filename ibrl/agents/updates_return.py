@@ -83,6 +83,8 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     """
 
     _pending: list | tuple = ()  # transitions awaiting their return (a list from the first update on)
+    #: a rule loaded from a state file written before ``bootstrap`` existed goes on with the rule it ran
+    bootstrap = "estimate"
 
     def __init__(self, n: int = 10, gamma: float = 0.99, alpha: float = 1.0, bootstrap: str = "observed"):
         self.n = n
