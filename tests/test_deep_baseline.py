@@ -198,8 +198,9 @@ def test_tiny_run_writes_rows_then_resumes_without_training(deep, tmp_path, monk
     assert "RepeatFirstEasy" in capsys.readouterr().out
 
 
-@pytest.mark.slow
-def test_small_settings_run_sixteen_envs_and_are_their_own_rows(deep, tmp_path, monkeypatch):
+@pytest.fixture
+def recorded_models(monkeypatch):
+    """``(keyword arguments, model)`` of every RecurrentPPO the script builds (skips without the deep extra)."""
     pytest.importorskip("sb3_contrib", reason="the deep extra (sb3-contrib, torch) is not installed")
     pytest.importorskip("popgym")
     import sb3_contrib
@@ -208,12 +209,16 @@ def test_small_settings_run_sixteen_envs_and_are_their_own_rows(deep, tmp_path, 
     real = sb3_contrib.RecurrentPPO
 
     def recording(*a, **k):
-        made.append(k)
         model = real(*a, **k)
-        assert model.n_envs == 16
+        made.append((k, model))
         return model
 
     monkeypatch.setattr(sb3_contrib, "RecurrentPPO", recording)
+    return made
+
+
+@pytest.mark.slow
+def test_small_settings_run_sixteen_envs_and_are_their_own_rows(deep, tmp_path, recorded_models):
     path = tmp_path / "deep.csv"
     deep.append_row(path, _row(deep, budget=64, eval_episodes=2))  # a defaults row: not the small one
     args = ["--tasks", "RepeatFirstEasy", "--budgets", "64", "--seeds", "0", "--eval-episodes", "2",
@@ -221,7 +226,9 @@ def test_small_settings_run_sixteen_envs_and_are_their_own_rows(deep, tmp_path, 
     assert deep.main(args) == 0
     rows = deep.read_rows(path)
     assert [(r["settings"], r["env_steps"]) for r in rows] == [(deep.SETTINGS, ""), ("small", "2048")]  # 16 x 128
-    assert made[0]["n_epochs"] == 2 and made[0]["policy_kwargs"]["lstm_hidden_size"] == 64
+    (kwargs, model), = recorded_models
+    assert model.n_envs == 16
+    assert kwargs["n_epochs"] == 2 and kwargs["policy_kwargs"]["lstm_hidden_size"] == 64
     assert deep.done_keys(rows, 2, "small") == {("RepeatFirstEasy", 0, 64)}
     assert "small" in deep.table(rows) and deep.SETTINGS in deep.table(rows)
     with pytest.raises(SystemExit):
@@ -262,25 +269,12 @@ def test_whole_sequence_lstm_is_sb3_contribs_per_step_loop(deep):
 
 
 @pytest.mark.slow
-def test_trained_settings_run_the_whole_sequence_policy(deep, tmp_path, monkeypatch):
-    pytest.importorskip("sb3_contrib", reason="the deep extra (sb3-contrib, torch) is not installed")
-    pytest.importorskip("popgym")
-    import sb3_contrib
-
-    made = []
-    real = sb3_contrib.RecurrentPPO
-
-    def recording(*a, **k):
-        model = real(*a, **k)
-        made.append(model)
-        return model
-
-    monkeypatch.setattr(sb3_contrib, "RecurrentPPO", recording)
+def test_trained_settings_run_the_whole_sequence_policy(deep, tmp_path, recorded_models):
     path = tmp_path / "deep.csv"
     args = ["--tasks", "RepeatFirstEasy", "--budgets", "64", "--seeds", "0", "--eval-episodes", "2",
             "--csv", str(path), "--settings", "trained"]
     assert deep.main(args) == 0
-    (model,) = made
+    ((_, model),) = recorded_models
     hyper = deep.TRAINED
     assert type(model.policy).__name__ == "WholeSequenceLstmPolicy"
     assert (model.n_envs, model.n_steps, model.batch_size, model.n_epochs) == (
