@@ -345,3 +345,25 @@ def test_agents_saved_before_bound_states_load_into_bound_states_and_go_on_exact
         got = helpers.drive(agent, helpers.observations(helpers.CASES[case][1], 120, 3), seed=5, record=True)
         assert got == expected[case], case
 
+
+
+def test_window_agents_saved_while_their_state_ran_a_private_metric_copy_go_on_exactly():
+    """tests/data/state_v4_54a291f.ckpt was written at 54a291f, when window_rbf's bound state ran a private copy of
+    the metric holding the window embedding, points and radius index (tests/data/make_state_v4.py). Loading moves
+    them into the bound state's scratch, and each agent continues with the actions and Q values it gave then."""
+    import json
+
+    from ibrl.metrics.window_kernel import WindowScratch
+
+    helpers = _old_file_helpers()
+    tree, _ = persistence.load_state(os.path.join(os.path.dirname(__file__), "data", "state_v4_54a291f.ckpt"))
+    with open(os.path.join(os.path.dirname(__file__), "data", "state_v4_54a291f.json")) as f:
+        expected = json.load(f)
+    assert sorted(tree["agents"]) == sorted(expected) == ["window_rbf", "window_rbf evicting"]
+    for case, agent in tree["agents"].items():
+        state = agent.metric_state
+        assert "worker" not in vars(state) and isinstance(state.scratch, WindowScratch), case
+        assert state.scratch.index is not None, case  # taken over, not rebuilt
+        assert not any(name.startswith("_") for name in vars(agent.metric)), case
+        got = helpers.drive(agent, helpers.observations(helpers.BOX, 120, 3), seed=5, record=True)
+        assert got == expected[case], case

@@ -112,6 +112,23 @@ def test_fast_path_equals_brute_force(seed, k, match_action, refresh, grid):
     np.testing.assert_array_equal(reference.scores(chain), metric.scores(chain))
 
 
+@pytest.mark.parametrize("match_action", [True, False])
+def test_the_literal_reading_equals_brute_force_once_the_units_settle(match_action):
+    """include_current=False: d'(i, t) = d(i-1, t-1), the match at t-1 shifted; the brute force reads it in the
+    units at t, which are those of t-1 once the scale is frozen (after its warm-up of 20 windows)."""
+    rng = np.random.default_rng(7)
+    metric = make_metric("window_rbf", window=2, bandwidth=1.0, match_action=match_action, scale_warmup=20,
+                         include_current=False)
+    seen = 0
+    for chain, twin in random_chain(rng, 300):
+        if len(chain) > 22 and len(chain) % 7 == 0:
+            check_against_reference(metric, chain, twin)
+            seen += int(metric.scores(chain).astype(bool).sum())
+        else:
+            metric.scores(chain)
+    assert seen > 0
+
+
 @pytest.mark.parametrize("shrink", ["auto", 0.5])
 def test_a_shrinking_reach_equals_brute_force(shrink):
     rng = np.random.default_rng(11)
@@ -124,10 +141,11 @@ def test_a_shrinking_reach_equals_brute_force(shrink):
             seen += int(metric.scores(chain).astype(bool).sum())
         else:
             metric.scores(chain)
-    worker = metric.bound_to(chain).worker  # the copy the bound state runs the metric on: it holds the units
-    expected = 1.0 / worker._emb.dim if shrink == "auto" else shrink
-    assert worker.shrink_exponent() == expected and worker._emb.dim == 8  # 2 features, their 2 changes, a one-hot action per lag
-    assert worker.width(399) == pytest.approx(1.5 * (30 / 400) ** expected)
+    dim = metric.bound_to(chain).scratch.emb.dim  # the bound state holds the window embedding
+    expected = 1.0 / dim if shrink == "auto" else shrink
+    assert metric.shrink_exponent(dim) == expected and dim == 8  # 2 features, their 2 changes, a one-hot action per lag
+    assert metric.width(399, dim) == pytest.approx(1.5 * (30 / 400) ** expected)
+    assert not any(name.startswith("_") for name in vars(metric))  # the spec holds its parameters only
     assert seen > 0  # the check compared non-zero scores, not only empty neighbourhoods
 
 
@@ -230,4 +248,4 @@ def test_window_kernel_agent_repeats_under_a_seed():
         runs.append((_rollout(agent, env, 500, seed=4), agent.chain.q_buf[: len(agent.chain)].copy()))
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    assert agent.metric_state.worker._index is not None  # past the warm-up, the radius index answers
+    assert agent.metric_state.scratch.index is not None  # past the warm-up, the radius index answers

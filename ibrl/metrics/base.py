@@ -70,18 +70,11 @@ reference for an evicting chain "the reference on its unbounded twin".  A
 state bound to the chain sees every instance before it is evicted; a state
 bound to a chain whose start was already evicted treats the held window as
 the whole history.
-
-A metric written before bound states, whose ``start_chain`` keeps per-chain
-attributes on ``self`` and whose ``advance`` takes four arguments (the
-kernel metrics, for now), still works: its bound state runs it on a private
-shallow copy of the metric (:attr:`HistoryState.worker`), so the spec is
-never written.
 """
 
 from __future__ import annotations
 
 import abc
-import copy
 import functools
 import inspect
 
@@ -192,8 +185,6 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
 
     #: Whether :meth:`advance` takes the scratch from :meth:`start_chain` (set per class from its signature).
     _advance_takes_scratch: bool = False
-    #: Whether the bound state runs the metric on a private copy (a metric keeping per-chain attributes on ``self``).
-    _runs_on_copy: bool = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -201,7 +192,6 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         if init is not None and not getattr(init, "_validates_after", False):
             cls.__init__ = _validating(init)
         cls._advance_takes_scratch = _takes_scratch(cls.advance)
-        cls._runs_on_copy = not cls._advance_takes_scratch and cls.start_chain is not HistoryMetric.start_chain
 
     def __init__(self) -> None:
         """No parameters; subclasses store theirs (scikit-learn style) and are validated after."""
@@ -401,19 +391,16 @@ class HistoryState:
     state always describes the chain's newest instance.  Attributes:
     ``metric`` (the spec), ``chain``, ``t`` (the newest time id taken in),
     ``cur_ids``/``cur_vals`` (``d_t``), ``prev_ids``/``prev_vals``
-    (``d_{t-1}``), ``scratch`` (what the metric's ``start_chain`` returned)
-    and ``worker`` (the metric itself, or the private copy a metric that
-    keeps per-chain attributes runs on).
+    (``d_{t-1}``) and ``scratch`` (what the metric's ``start_chain`` returned).
     """
 
     def __init__(self, metric: HistoryMetric, chain, attach: bool = True):
         self.metric = metric
         self.chain = chain
-        self.worker = copy.copy(metric) if metric._runs_on_copy else metric
         self.t = chain.start - 1
         self.cur_ids, self.cur_vals = _EMPTY_IDS, _EMPTY_VALS
         self.prev_ids, self.prev_vals = _EMPTY_IDS, _EMPTY_VALS
-        self.scratch = self.worker.start_chain(chain)
+        self.scratch = metric.start_chain(chain)
         self._resolve()
         self._replay()
         if attach:
@@ -421,10 +408,10 @@ class HistoryState:
 
     def _resolve(self) -> None:
         """The step's callables, derived from the metric (never saved)."""
-        worker = self.worker
-        self._extra = (self.scratch,) if worker._advance_takes_scratch else ()
-        self._advance = worker.advance
-        self._positive = worker.scores_are_positive()
+        metric = self.metric
+        self._extra = (self.scratch,) if metric._advance_takes_scratch else ()
+        self._advance = metric.advance
+        self._positive = metric.scores_are_positive()
 
     def _replay(self) -> None:
         for _ in range(self.t + 1, self.chain.end):
@@ -434,7 +421,10 @@ class HistoryState:
         return {name: value for name, value in self.__dict__.items() if name not in ("_extra", "_advance", "_positive")}
 
     def __setstate__(self, state: dict) -> None:
+        worker = state.pop("worker", None)
         self.__dict__.update(state)
+        if worker is not None and worker is not self.metric:  # saved while a metric kept its state on a private copy
+            self.scratch = self.metric.scratch_from_legacy(vars(worker))
         self._resolve()
 
     def push(self) -> None:
@@ -449,7 +439,7 @@ class HistoryState:
         chain = self.chain
         if chain.end == chain.start:
             return _EMPTY_IDS, _EMPTY_VALS
-        if self.worker.include_current:
+        if self.metric.include_current:
             ids, vals = self.cur_ids, self.cur_vals
         else:
             ids, vals = self._shifted()
@@ -476,9 +466,8 @@ class HistoryState:
         return out
 
     def nbytes(self) -> int:
-        """Bytes of numpy state the metric keeps for this chain: its scratch's ``nbytes()`` (or the private copy's), else 0."""
-        holder = self.worker if self.metric._runs_on_copy else self.scratch
-        return holder.nbytes() if isinstance(holder, MemoryAccounting) else 0
+        """Bytes of numpy state the metric keeps for this chain: its scratch's ``nbytes()``, else 0."""
+        return self.scratch.nbytes() if isinstance(self.scratch, MemoryAccounting) else 0
 
     def unbind(self) -> None:
         """Stop taking in the chain's appends (the state then describes the chain as it was)."""
@@ -487,7 +476,7 @@ class HistoryState:
     # ------------------------------------------------------------ queries
     def start_query(self) -> HistoryQuery:
         """A fresh :class:`HistoryQuery` against the chain as it is now (its memory frozen for the query)."""
-        return HistoryQuery(self.chain, self.worker.query_keeps)
+        return HistoryQuery(self.chain, self.metric.query_keeps)
 
     def query(self, query: HistoryQuery, action: int, features: np.ndarray, reward: float) -> tuple[np.ndarray, np.ndarray]:
         """The scores of a rollout's new instance against the frozen chain: ``(positions, scores)`` as :meth:`sparse_scores`.
@@ -509,14 +498,14 @@ class HistoryState:
             If the chain changed since ``query`` was made, or the query's
             first instance does not open an episode.
         """
-        chain, worker = self.chain, self.worker
+        chain, metric = self.chain, self.metric
         if query.uid != chain.uid or query.end != chain.end:
-            raise MetricStateError(f"{type(worker).__name__}.query: the chain changed since the query was started "
+            raise MetricStateError(f"{type(metric).__name__}.query: the chain changed since the query was started "
                                    "(start a new one)")
         query.push(action, features, 0.0 if action == -1 else reward)  # an episode opens with reward 0, as stored
-        extra = (self._query_scratch(),) if worker._advance_takes_scratch else ()
-        query.cur_ids, query.cur_vals = worker.query_advance(chain, query, query.prev_ids, query.prev_vals, *extra)
-        if worker.include_current:
+        extra = (self._query_scratch(),) if metric._advance_takes_scratch else ()
+        query.cur_ids, query.cur_vals = metric.query_advance(chain, query, query.prev_ids, query.prev_vals, *extra)
+        if metric.include_current:
             ids, vals = query.cur_ids, query.cur_vals
         elif action == -1 or query.prev_ids.shape[0] == 0:  # d'(i, t) = d(i-1, t-1): nothing when t opens
             ids, vals = _EMPTY_IDS, _EMPTY_VALS
@@ -547,7 +536,7 @@ class HistoryState:
         (deterministic, and exact for a chain that never evicted).
         """
         state = cls.__new__(cls)
-        state.metric, state.chain, state.t, state.worker, state.scratch = metric, chain, chain.newest, metric, None
+        state.metric, state.chain, state.t, state.scratch = metric, chain, chain.newest, None
         state.cur_ids, state.cur_vals = state.prev_ids, state.prev_vals = _EMPTY_IDS, _EMPTY_VALS
         if not state._take_legacy(legacy):
             return metric.bind(chain)
@@ -568,11 +557,7 @@ class HistoryState:
         if not self._legacy_dense_current(legacy):
             return False
         metric = self.metric
-        if metric._runs_on_copy:  # its per-chain attributes go to the private copy, as they were
-            self.worker = copy.copy(metric)
-            skip = ("_uid", "_t", "_seen_any", "_cur_ids", "_cur_vals", "_prev_ids", "_prev_vals")
-            self.worker.__dict__.update({k: v for k, v in legacy.items() if k not in skip})
-        elif metric._advance_takes_scratch:
+        if metric._advance_takes_scratch:
             self.scratch = metric.scratch_from_legacy(legacy)
             return self.scratch is not None
         return True

@@ -113,7 +113,7 @@ class HardMatchState(HistoryState):
     def _rebuild_dense(self) -> None:
         """The dense step's state from the held window (as a state bound now would have it), kept up from then on."""
         chain = self.chain
-        self.scratch = self.worker.start_chain(chain)
+        self.scratch = self.metric.start_chain(chain)
         self._resolve()
         self.t = chain.start - 1
         self.cur_ids, self.cur_vals, self.prev_ids, self.prev_vals = _EMPTY_IDS, _EMPTY_VALS, _EMPTY_IDS, _EMPTY_VALS

@@ -20,9 +20,11 @@ Units and speed.  Window vectors get their own running robust scale
 (``scale="running"``, :class:`~ibrl.core.running_scale.RunningScale`
 over the raw windows), so ``bandwidth`` is in robust standard deviations
 of each coordinate (of the velocity as much as of the position).  The
-metric keeps every held instance's raw window and point, and finds a
-step's candidates with the exact
-:class:`~ibrl.metrics.neighbour_index.RadiusIndex` over the points.
+metric is its parameters; its bound state's scratch (:class:`WindowScratch`)
+keeps the embedding with its running scale, every held instance's raw
+window and point, and the exact
+:class:`~ibrl.metrics.neighbour_index.RadiusIndex` over the points that
+finds a step's candidates.
 While the scale warms up (its first ``scale_warmup`` windows) every
 step's units differ, so the held points are all recomputed and scanned
 (O(warm-up) a step, for the warm-up only); at each later change of units
@@ -55,6 +57,7 @@ import math
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.state_io import state_class
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
 from ibrl.metrics.window_embedding import WindowEmbedding, check_window_params
@@ -112,18 +115,13 @@ class WindowRBFMetric(HistoryMetric):
     def scores_are_positive(self) -> bool:
         return True
 
-    def shrink_exponent(self) -> float:
-        """``shrink`` as a number: ``"auto"`` is ``1 / dim``, the width of the points (known once a chain started)."""
-        if self.shrink == "auto":
-            emb = getattr(self, "_emb", None)
-            if emb is None:
-                raise ValueError("window_rbf: shrink='auto' is 1 / the point's width, known once a chain has started")
-            return 1.0 / emb.dim
-        return float(self.shrink)
+    def shrink_exponent(self, dim: int) -> float:
+        """``shrink`` as a number for points ``dim`` wide: ``"auto"`` is ``1 / dim``."""
+        return 1.0 / dim if self.shrink == "auto" else float(self.shrink)
 
-    def width(self, t: int) -> float:
-        """The bandwidth at anchor time id ``t``: ``bandwidth * min(1, SHRINK_FROM / (t + 1)) ** shrink``."""
-        return float(self.bandwidth) * min(1.0, self.SHRINK_FROM / (t + 1.0)) ** self.shrink_exponent()
+    def width(self, t: int, dim: int) -> float:
+        """The bandwidth at anchor time id ``t`` for points ``dim`` wide: ``bandwidth * min(1, SHRINK_FROM / (t + 1)) ** shrink``."""
+        return float(self.bandwidth) * min(1.0, self.SHRINK_FROM / (t + 1.0)) ** self.shrink_exponent(dim)
 
     def make_embedding(self, chain) -> WindowEmbedding:
         """A fresh :class:`WindowEmbedding` for ``chain``'s features and actions, with this metric's parameters."""
@@ -146,32 +144,40 @@ class WindowRBFMetric(HistoryMetric):
         return embedding.raw(chain.features_buf[slots], chain.actions_buf[slots].astype(np.int64),
                              chain.rewards_buf[slots])
 
-    def _kernel(self, sq: np.ndarray, t: int) -> np.ndarray:
-        h = self.width(t)
+    def _kernel(self, sq: np.ndarray, h: float) -> np.ndarray:
         radius = float(self.cutoff) * h
         return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / (h * h))), 0.0)
+
+    def _units(self, chain) -> WindowEmbedding:
+        """The embedding in the units the definition at the newest instance reads: its running scale in this metric's state bound to ``chain`` (or a throw-away one)."""
+        return self.bound_to(chain, attach=False).scratch.emb
 
     def reference_scores(self, chain) -> np.ndarray:
         """Brute force: every window rebuilt from the chain, mapped in the metric's current units, one kernel pass.
 
         The units are those the fast path reached (its running scale after
-        the newest instance: the scale is part of the definition at ``t``):
-        this metric's state bound to ``chain``, or a throw-away one.
+        the newest instance: the scale is part of the definition at ``t``).
+        With ``include_current=False``, ``d'(i, t) = d(i-1, t-1)`` in the
+        same units (0 where ``i`` or ``t`` opens an episode).
         """
-        worker = self.bound_to(chain, attach=False).worker  # holds the units (the bound state's private copy)
-        emb = worker._emb
         t, n = chain.newest, max(len(chain) - 1, 0)
         if n == 0:
             return np.zeros(0)
-        if not self.include_current:
-            return HistoryMetric.reference_scores(worker, chain)
+        emb = self._units(chain)
         ids = np.arange(chain.start, t + 1)
         pts = emb.points(np.stack([self.raw_window(chain, emb, int(u)) for u in ids]))
-        k = worker._kernel(sq_dist(pts[:-1], pts[-1]), t)
-        if self.match_action:
-            acts = chain.actions_buf[chain.slot_of(ids)]
-            k = k * (acts[:-1] == acts[-1])
-        return k
+        acts = chain.actions_buf[chain.slot_of(ids)]
+        if self.include_current:
+            return self._match(pts, acts, t, emb.dim)
+        out = np.zeros(n)
+        if acts[-1] != -1 and n > 1:  # d(i - 1, t - 1) for i = start + 1 .. t - 1, none where i opens an episode
+            out[1:] = self._match(pts[:-1], acts[:-1], t - 1, emb.dim) * (acts[1:-1] != -1)
+        return out
+
+    def _match(self, pts: np.ndarray, acts: np.ndarray, t: int, dim: int) -> np.ndarray:
+        """``d(i, t)`` of every row but the last (the anchor ``t``) against the last, by one kernel pass."""
+        k = self._kernel(sq_dist(pts[:-1], pts[-1]), self.width(t, dim))
+        return k * (acts[:-1] == acts[-1]) if self.match_action else k
 
     def reference_score(self, chain, i: int, t: int) -> float:
         """``d(i, t)`` from the two windows read off the chain, in the metric's current units.
@@ -180,64 +186,69 @@ class WindowRBFMetric(HistoryMetric):
         the fast path scored at ``t`` when the units did not change since
         (after the warm-up, between refreshes).
         """
-        emb = self._emb
         if self.match_action and chain.actions_buf[chain.slot_of(i)] != chain.actions_buf[chain.slot_of(t)]:
             return 0.0
+        emb = self._units(chain)
         zi, zt = emb.points(np.stack([self.raw_window(chain, emb, i), self.raw_window(chain, emb, t)]))
-        return float(self._kernel(sq_dist(zi[None, :], zt), t)[0])
+        return float(self._kernel(sq_dist(zi[None, :], zt), self.width(t, emb.dim))[0])
 
     # ------------------------------------------------------------ fast path
-    def start_chain(self, chain) -> None:
-        self._emb = self.make_embedding(chain)
-        size = chain.capacity if chain.capacity is not None else 1024
-        self._raw = np.zeros((size, self._emb.width))
-        self._pts = np.zeros((size, self._emb.dim))
-        self._index = None  # built once the units settle, rebuilt when they change
+    def start_chain(self, chain) -> "WindowScratch":
+        return WindowScratch(self.make_embedding(chain), chain.capacity if chain.capacity is not None else 1024)
 
-    def _grow(self, t: int) -> None:
-        if t >= self._raw.shape[0]:
-            extra = self._raw.shape[0]
-            self._raw = np.concatenate([self._raw, np.zeros((extra, self._raw.shape[1]))])
-            self._pts = np.concatenate([self._pts, np.zeros((extra, self._pts.shape[1]))])
+    @staticmethod
+    def scratch_from_legacy(legacy: dict) -> "WindowScratch | None":
+        """The scratch of a window_rbf saved with its running state in its own attributes (``_emb``, ``_raw``, ``_pts``, ``_index``), or None.
 
-    def _held_slots(self, chain, lo: int, hi: int) -> np.ndarray | slice:
+        Such a metric was saved before bound states, or as the private copy
+        its bound state ran on (``HistoryState.worker``, until the state kept it).
+        """
+        if "_emb" not in legacy:
+            return None
+        scratch = WindowScratch.__new__(WindowScratch)
+        scratch.emb, scratch.raw, scratch.pts, scratch.index = legacy["_emb"], legacy["_raw"], legacy["_pts"], legacy["_index"]
+        return scratch
+
+    @staticmethod
+    def _held_slots(chain, lo: int, hi: int) -> np.ndarray | slice:
         cap = chain.capacity
         if cap is None:
             return slice(lo, hi)
         return np.arange(lo, hi) % cap
 
-    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        emb, cap = self._emb, chain.capacity
+    def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
+                scratch: "WindowScratch") -> tuple[np.ndarray, np.ndarray]:
+        emb, cap = scratch.emb, chain.capacity
         if cap is None:
-            self._grow(t)
+            scratch.grow(t)
         s_t = t if cap is None else t % cap
         raw = self.raw_window(chain, emb, t)
-        self._raw[s_t] = raw
+        scratch.raw[s_t] = raw
         changed = emb.observe(raw)
         lo = chain.start
         if changed or not emb.settled:  # new units: every held point again (and a new index once settled)
             held = self._held_slots(chain, lo, t + 1)
-            self._pts[held] = emb.points(self._raw[held])
-            self._index = None
+            scratch.pts[held] = emb.points(scratch.raw[held])
+            scratch.index = None
         else:
-            self._pts[s_t] = emb.points(raw)
+            scratch.pts[s_t] = emb.points(raw)
         if t == lo:
             return _EMPTY_IDS, _EMPTY_VALS
-        x = self._pts[s_t]
-        h = self.width(t)
+        pts = scratch.pts
+        x = pts[s_t]
+        h = self.width(t, emb.dim)
         radius = float(self.cutoff) * h
         actions = chain.actions_buf
         if not emb.settled:  # warm-up: a plain scan of the few held points
-            sq = sq_dist(self._pts[self._held_slots(chain, lo, t)], x)
+            sq = sq_dist(pts[self._held_slots(chain, lo, t)], x)
             keep = sq <= radius * radius
             if self.match_action:
                 keep &= actions[chain.slot_of(np.arange(lo, t))] == actions[s_t]
             ids = np.flatnonzero(keep) + lo
             sq = sq[keep]
         else:
-            if self._index is None:
-                self._index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
-            pts = self._pts
+            if scratch.index is None:
+                scratch.index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
 
             def read(a, b):  # points of time ids a .. b - 1: a view unless the ring wraps
                 if cap is None:
@@ -246,9 +257,9 @@ class WindowRBFMetric(HistoryMetric):
                 return pts[sa : sa + b - a] if sa + b - a <= cap else pts[np.arange(a, b) % cap]
 
             if self.match_action:
-                ids, sq = self._index.query(read, x, radius, lo, t, actions, cap or 0, int(actions[s_t]))
+                ids, sq = scratch.index.query(read, x, radius, lo, t, actions, cap or 0, int(actions[s_t]))
             else:
-                ids, sq = self._index.query(read, x, radius, lo, t)
+                ids, sq = scratch.index.query(read, x, radius, lo, t)
         if not ids.shape[0]:
             return _EMPTY_IDS, _EMPTY_VALS
         return ids, np.exp(sq * (-0.5 / (h * h)))
@@ -261,7 +272,7 @@ class WindowRBFMetric(HistoryMetric):
     def query_keeps(self) -> int:
         return int(self.window)
 
-    def query_advance(self, chain, query, prev_ids, prev_scores):
+    def query_advance(self, chain, query, prev_ids, prev_scores, scratch=None):
         """The rollout's window in the metric's current units (not fed to its scale) against every held point, by a scan.
 
         A scan, not the radius index (a query on it merges its tail into
@@ -270,12 +281,13 @@ class WindowRBFMetric(HistoryMetric):
         floor, end = chain.start, chain.end
         if end - floor <= 0:
             return _EMPTY_IDS, _EMPTY_VALS
+        emb = scratch.emb
         recent = query.episode[::-1]  # newest first, within the episode (a new episode empties it)
-        raw = self._emb.raw(np.stack([f for _, f, _ in recent]), np.array([a for a, _, _ in recent], dtype=np.int64),
-                            np.array([r for _, _, r in recent], dtype=np.float64))
-        x = self._emb.points(raw)
+        raw = emb.raw(np.stack([f for _, f, _ in recent]), np.array([a for a, _, _ in recent], dtype=np.int64),
+                      np.array([r for _, _, r in recent], dtype=np.float64))
+        x = emb.points(raw)
         held = self._held_slots(chain, floor, end)
-        k = self._kernel(sq_dist(self._pts[held], x), query.t)  # 0 out of reach
+        k = self._kernel(sq_dist(scratch.pts[held], x), self.width(query.t, emb.dim))  # 0 out of reach
         if self.match_action:
             k = k * (chain.actions_buf[held] == recent[0][0])
         within = np.flatnonzero(k > 0)
@@ -283,11 +295,34 @@ class WindowRBFMetric(HistoryMetric):
             return _EMPTY_IDS, _EMPTY_VALS
         return within + floor, k[within]
 
+
+@state_class
+class WindowScratch:
+    """window_rbf's running state on one chain (its bound state's scratch).
+
+    ``emb``: the :class:`WindowEmbedding` (its running scale: the units);
+    ``raw``, ``pts``: every held instance's raw window and point, by chain
+    slot (grown by doubling on an unbounded chain); ``index``: the
+    :class:`RadiusIndex` over the points, None until the units settle and
+    after each change of units.
+    """
+
+    def __init__(self, emb: WindowEmbedding, size: int):
+        self.emb = emb
+        self.raw = np.zeros((size, emb.width))
+        self.pts = np.zeros((size, emb.dim))
+        self.index = None
+
+    def grow(self, t: int) -> None:
+        """Room for slot ``t`` (an unbounded chain's): the buffers doubled while they are too short."""
+        if t >= self.raw.shape[0]:
+            extra = self.raw.shape[0]
+            self.raw = np.concatenate([self.raw, np.zeros((extra, self.raw.shape[1]))])
+            self.pts = np.concatenate([self.pts, np.zeros((extra, self.pts.shape[1]))])
+
     def nbytes(self) -> int:
         """Bytes of the raw windows, the points and the index's block copies."""
-        index = getattr(self, "_index", None)
-        return (getattr(self, "_raw", _EMPTY_VALS).nbytes + getattr(self, "_pts", _EMPTY_VALS).nbytes
-                + (index.nbytes() if index is not None else 0))
+        return self.raw.nbytes + self.pts.nbytes + (self.index.nbytes() if self.index is not None else 0)
 
 
-__all__ = ["WindowRBFMetric"]
+__all__ = ["WindowRBFMetric", "WindowScratch"]
