@@ -30,13 +30,20 @@ time of this process, so a shared machine's other jobs count less):
   reach shrinks as ``shrink="auto"`` = 1 / 12) on the raw features,
   against its ``reference_scores`` (every window rebuilt from the chain,
   one kernel pass); ``window_rbf w=2 fixed`` is the same with a fixed
-  reach (``shrink=0``, the default before), whose candidates grow with N;
+  reach (``shrink=0``, the default before), whose candidates grow with N,
+  and ``window_rbf w=2 s=1/6`` and ``s=1/4`` with a faster-shrinking
+  reach (``metric.shrink=0.1667``, ``0.25``: fewer candidates, other
+  neighbours, so other results; see the continuous results page);
 * ``mfec w=2``: as ``mfec``, with the keys of ``agent.window=2`` (window
   points, 12 wide), the per-step window embedding included in the timed step.
 
 ``--structures`` times only the structures named (the ratios then need
 each windowed one's unwindowed partner: ``rbf`` for ``window_rbf ...``,
 ``mfec`` for ``mfec w=2``).
+
+Where a metric's candidates are counted (``cands``: the mean number of
+ids a step returns), the cost of the radius query follows them: the
+index's work is about proportional to the candidates within reach.
 
 The last table gives the issue's ratios (targets: windowed <= 2x
 unwindowed at N = 10^5, growth 10^4 -> 10^5 <= 2x): windowed against
@@ -47,7 +54,9 @@ The fast path's index builds its trees as the chain grows (blocks merged
 geometrically), so the timed steps include the builds that fall in them;
 the window is long enough for the small ones, while the rare large merge
 (about every N/4 steps) adds about a µs per step amortised.  References
-are timed on ``--ref-steps`` steps.  The table gives µs per step and the
+are timed on ``--ref-steps`` steps, each asked of the timed metric itself
+(``window_rbf``'s reads the units of its bound state; a fresh metric would
+replay the chain first), so a reference step includes one fast step.  The table gives µs per step and the
 speed-up reference / fast; timings depend on the machine and its load:
 compare rows of one run.
 """
@@ -102,17 +111,19 @@ def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, str
     for item in items[:n]:
         _feed(chain, item)
         metric.sparse_scores(chain)  # the agent calls it after every append
+    candidates = 0
     start = time.process_time()
     for item in items[n : n + steps]:
         _feed(chain, item)
-        metric.sparse_scores(chain)
+        candidates += metric.sparse_scores(chain)[0].shape[0]
     fast = (time.process_time() - start) / steps
-    reference = metric_factory()
+    # the same metric: its reference reads the units of its bound state (window_rbf's running scale; a fresh
+    # metric would replay the chain to reach them), and that state still takes each append (one fast step each)
     start = time.process_time()
     for item in items[n + steps : n + steps + ref_steps]:
         _feed(chain, item)
-        reference.reference_scores(chain)
-    return fast, (time.process_time() - start) / ref_steps
+        metric.reference_scores(chain)
+    return fast, (time.process_time() - start) / ref_steps, candidates / steps
 
 
 def _mfec_defaults():
@@ -166,7 +177,7 @@ def bench_mfec(n, steps, ref_steps, space, stream, backend, window=1):
         for table in tables:
             sq = ((table.keys[: table.size] - key) ** 2).sum(axis=1)
             table.values[np.argpartition(sq, k)[:k]].mean()
-    return fast, (time.process_time() - start) / ref_steps
+    return fast, (time.process_time() - start) / ref_steps, None  # k neighbours per table, not candidates
 
 
 def main() -> None:
@@ -179,19 +190,23 @@ def main() -> None:
     args = parser.parse_args()
     total = max(args.sizes) + args.steps + args.ref_steps + 10
     space, stream = cartpole_stream(total)
-    RBFMetric.index_backend = args.backend
+    RBFMetric.index_backend = WindowRBFMetric.index_backend = args.backend
     if args.backend != "brute":
         kdtree.KERNELS.wait()  # time the trees, not the brute-force answers a run gives while they compile
     bench_metric(RBFMetric, {"obs_scale": "robust"}, 300, 10, 1, space, stream)  # warms the index up
+
+    def window(**params):
+        return lambda n: bench_metric(lambda: WindowRBFMetric(window=2, **params), {}, n, args.steps, args.ref_steps,
+                                      space, stream)
 
     benches = {
         "rbf": lambda n: bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps, space, stream),
         "mfec": lambda n: bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend),
         "nsm binned": lambda n: bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps, space, stream),
-        "window_rbf w=2": lambda n: bench_metric(lambda: WindowRBFMetric(window=2), {}, n, args.steps,
-                                                 args.ref_steps, space, stream),
-        "window_rbf w=2 fixed": lambda n: bench_metric(lambda: WindowRBFMetric(window=2, shrink=0.0), {}, n,
-                                                       args.steps, args.ref_steps, space, stream),
+        "window_rbf w=2": window(),
+        "window_rbf w=2 fixed": window(shrink=0.0),
+        "window_rbf w=2 s=1/6": window(shrink=0.1667),
+        "window_rbf w=2 s=1/4": window(shrink=0.25),
         "mfec w=2": lambda n: bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend, 2),
     }
     chosen = args.structures or list(benches)
@@ -201,16 +216,18 @@ def main() -> None:
     rows = [(name, n, *benches[name](n)) for n in args.sizes for name in benches if name in chosen]
     print(f"backend {args.backend} ({resolve_backend(args.backend)}); µs per step (CartPole-v1 stream, "
           f"{args.steps} timed steps, {args.ref_steps} reference steps)")
-    print(f"{'structure':<20} {'N':>8} {'fast µs':>10} {'reference µs':>14} {'speed-up':>9}")
-    for name, n, fast, ref in rows:
-        print(f"{name:<20} {n:>8} {fast * 1e6:>10.1f} {ref * 1e6:>14.1f} {ref / fast:>8.0f}x")
-    fast = {(name, n): f for name, n, f, _ in rows}
+    print(f"{'structure':<20} {'N':>8} {'fast µs':>10} {'reference µs':>14} {'speed-up':>9} {'cands':>8}")
+    for name, n, fast, ref, cands in rows:
+        count = f"{cands:>8.0f}" if cands is not None else f"{'-':>8}"
+        print(f"{name:<20} {n:>8} {fast * 1e6:>10.1f} {ref * 1e6:>14.1f} {ref / fast:>8.0f}x {count}")
+    fast = {(name, n): f for name, n, f, _, _ in rows}
     sizes = sorted(set(args.sizes))
     print("\nthe issue's ratios (fast paths; targets: windowed / unwindowed <= 2x at N = 10^5, growth 10^4 -> 10^5 <= 2x)")
     steps = [f"{a}->{b}" for a, b in zip(sizes, sizes[1:])]
     print(f"{'structure':<20} " + " ".join(f"{'µs N=' + str(n):>12}" for n in sizes)
           + " " + " ".join(f"{'growth ' + s:>20}" for s in steps) + " " + " ".join(f"{'/ plain N=' + str(n):>16}" for n in sizes))
-    for name, plain in (("rbf", None), ("window_rbf w=2", "rbf"), ("window_rbf w=2 fixed", "rbf"), ("mfec", None),
+    for name, plain in (("rbf", None), ("window_rbf w=2", "rbf"), ("window_rbf w=2 fixed", "rbf"),
+                        ("window_rbf w=2 s=1/6", "rbf"), ("window_rbf w=2 s=1/4", "rbf"), ("mfec", None),
                         ("mfec w=2", "mfec")):
         if name not in chosen:
             continue

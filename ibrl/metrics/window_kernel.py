@@ -41,8 +41,11 @@ Parameters (ConfigError at construction): ``window`` int >= 1;
 ``bandwidth`` > 0; ``cutoff`` > 0 (in bandwidths); ``shrink`` in [0, 1]
 (``h(t) = bandwidth * min(1, 1000 / (t + 1)) ** shrink``, as ``rbf``) or
 ``"auto"``, the default: ``1 / dim`` for points ``dim`` wide, which keeps a
-step's expected number of candidates flat as the chain grows (a fixed
-reach holds a fixed fraction of the chain, so its step cost grows with it);
+step's expected number of candidates flat as the chain grows when the
+points fill all ``dim`` coordinates (a fixed reach holds a fixed fraction
+of the chain, so its step cost grows with it); windows of a
+lower-dimensional state lie near a thinner set, so their candidates still
+grow, and a larger number shrinks faster (other neighbours, other results);
 ``decay`` in (0, 1]; ``differences``, ``match_action``, ``include_current``
 bools; ``action_weight``, ``reward_weight`` >= 0; ``scale`` ``"running"``
 or None; ``scale_warmup`` int >= 1; ``scale_refresh`` ``"frozen"`` or
