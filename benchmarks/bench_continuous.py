@@ -35,7 +35,12 @@ time of this process, so a shared machine's other jobs count less):
   reach (``metric.shrink=0.1667``, ``0.25``: fewer candidates, other
   neighbours, so other results; see the continuous results page);
 * ``mfec w=2``: as ``mfec``, with the keys of ``agent.window=2`` (window
-  points, 12 wide), the per-step window embedding included in the timed step.
+  points, 12 wide), the per-step window embedding included in the timed step;
+* ``rbf +select`` and ``window_rbf w=2 +select``: what the ``kernel`` and
+  ``window_kernel`` presets' step asks of its metric, the neighbours (K = 21
+  per next action): the bound state's exact ``top_k`` shortcut where it
+  has one (``window_rbf``'s), else ``sparse_scores`` and the selection
+  (``rbf``'s); ``cands`` is then the neighbours returned.
 
 ``--structures`` times only the structures named (the ratios then need
 each windowed one's unwindowed partner: ``rbf`` for ``window_rbf ...``,
@@ -72,6 +77,8 @@ import numpy as np
 
 from ibrl.agents.mfec import ECTable, MFECAgent
 from ibrl.core import InstanceChain
+from ibrl.core.protocols import TopKCapable
+from ibrl.core.selection import select_top_k
 from ibrl.core.encoders import make_encoder
 from ibrl.metrics import NSMMetric, RBFMetric, WindowRBFMetric
 from ibrl.metrics.window_embedding import WindowEmbedding
@@ -103,19 +110,28 @@ def _feed(chain, item):
         chain.append(action, feats, 1.0)
 
 
-def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, stream):
+def _selection(metric, chain):
+    """The presets' neighbours of the newest instance (K = 21 per action): the state's exact top-K shortcut, else a selection."""
+    state = metric.bound_to(chain)
+    if isinstance(state, TopKCapable) and (nb := state.top_k(21, "per_action")) is not None:
+        return nb.flat()[0]
+    return select_top_k(chain, *state.sparse_scores(), 21, "per_action").flat()[0]
+
+
+def bench_metric(metric_factory, encoder_kwargs, n, steps, ref_steps, space, stream, select=False):
     encoder = make_encoder(space, **encoder_kwargs)
+    ask = _selection if select else (lambda metric, chain: metric.sparse_scores(chain)[0])
     items = [(action, encoder.encode(obs)) for action, obs in stream[: n + steps + ref_steps]]
     chain = InstanceChain(4, 2, feature_dtype=encoder.dtype, feature_levels=encoder.feature_levels)
     metric = metric_factory()
     for item in items[:n]:
         _feed(chain, item)
-        metric.sparse_scores(chain)  # the agent calls it after every append
+        ask(metric, chain)  # the agent asks after every append
     candidates = 0
     start = time.process_time()
     for item in items[n : n + steps]:
         _feed(chain, item)
-        candidates += metric.sparse_scores(chain)[0].shape[0]
+        candidates += ask(metric, chain).shape[0]
     fast = (time.process_time() - start) / steps
     # the same metric: its reference reads the units of its bound state (window_rbf's running scale; a fresh
     # metric would replay the chain to reach them), and that state still takes each append (one fast step each)
@@ -203,7 +219,11 @@ def main() -> None:
         "rbf": lambda n: bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps, space, stream),
         "mfec": lambda n: bench_mfec(n, args.steps, args.ref_steps, space, stream, args.backend),
         "nsm binned": lambda n: bench_metric(NSMMetric, {"obs_bins": 8}, n, args.steps, args.ref_steps, space, stream),
+        "rbf +select": lambda n: bench_metric(RBFMetric, {"obs_scale": "robust"}, n, args.steps, args.ref_steps, space,
+                                              stream, select=True),
         "window_rbf w=2": window(),
+        "window_rbf w=2 +select": lambda n: bench_metric(lambda: WindowRBFMetric(window=2), {}, n, args.steps,
+                                                         args.ref_steps, space, stream, select=True),
         "window_rbf w=2 fixed": window(shrink=0.0),
         "window_rbf w=2 s=1/6": window(shrink=0.1667),
         "window_rbf w=2 s=1/4": window(shrink=0.25),
@@ -226,7 +246,8 @@ def main() -> None:
     steps = [f"{a}->{b}" for a, b in zip(sizes, sizes[1:])]
     print(f"{'structure':<20} " + " ".join(f"{'µs N=' + str(n):>12}" for n in sizes)
           + " " + " ".join(f"{'growth ' + s:>20}" for s in steps) + " " + " ".join(f"{'/ plain N=' + str(n):>16}" for n in sizes))
-    for name, plain in (("rbf", None), ("window_rbf w=2", "rbf"), ("window_rbf w=2 fixed", "rbf"),
+    for name, plain in (("rbf", None), ("window_rbf w=2", "rbf"), ("rbf +select", None),
+                        ("window_rbf w=2 +select", "rbf +select"), ("window_rbf w=2 fixed", "rbf"),
                         ("window_rbf w=2 s=1/6", "rbf"), ("window_rbf w=2 s=1/4", "rbf"), ("mfec", None),
                         ("mfec w=2", "mfec")):
         if name not in chosen:

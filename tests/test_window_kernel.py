@@ -249,3 +249,41 @@ def test_window_kernel_agent_repeats_under_a_seed():
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     assert agent.metric_state.scratch.index is not None  # past the warm-up, the radius index answers
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(1, 6), pool=st.sampled_from(["per_action", "global"]),
+       grid=st.sampled_from([None, 3]), capacity=st.sampled_from([None, 150]))
+def test_top_k_is_the_selection_of_every_candidate(seed, k, pool, grid, capacity):
+    """The bound state's shortcut (candidates within a smaller radius when they decide it) against the selector's
+    own function on the full scores, ties included (grid: equal points and distances)."""
+    from ibrl.core.selection import select_top_k
+
+    rng = np.random.default_rng(seed)
+    metric = make_metric("window_rbf", window=2, bandwidth=1.5, scale_warmup=20)
+    for chain, _ in random_chain(rng, 400, capacity=capacity, grid=grid):
+        state = metric.bound_to(chain)
+        got = state.top_k(k, pool)
+        if len(chain) % 3 == 0:  # on other steps the full query does not run: the shortcut's own path goes on
+            want = select_top_k(chain, *state.sparse_scores(), k, pool)
+            for a in range(chain.n_actions):
+                np.testing.assert_array_equal(got.members(a)[0], want.members(a)[0])
+                np.testing.assert_array_equal(got.members(a)[1], want.members(a)[1])
+    assert state.near_sq is not None  # the smaller radius was tried
+
+
+def test_an_agent_on_the_shortcut_steps_as_one_that_selects_from_every_score():
+    import gymnasium as gym
+
+    from ibrl.agents import make_agent
+
+    for capacity in (None, 700):
+        runs = []
+        for use_top_k in (True, False):
+            env = gym.make("CartPole-v1")
+            agent = make_agent("window_kernel", env.observation_space, env.action_space, seed=4, capacity=capacity,
+                               metric={"scale_warmup": 100})
+            agent.use_top_k = use_top_k
+            runs.append((_rollout(agent, env, 1500, seed=4), agent.chain.q_buf[: len(agent.chain)].copy()))
+        assert runs[0][0] == runs[1][0], capacity
+        np.testing.assert_array_equal(runs[0][1], runs[1][1])

@@ -578,7 +578,9 @@ class TopKCapable(Protocol):
     returns (ids, scores, order, ties towards the most recent), or ``None``
     to decline for this call (the agent then scores and selects).  The
     hard-match metrics' bound states have it
-    (:class:`ibrl.metrics.top_k_path.HardMatchState`: a suffix index).  Used
+    (:class:`ibrl.metrics.top_k_path.HardMatchState`: a suffix index), and
+    window_rbf's (:class:`ibrl.metrics.window_kernel.WindowRBFState`: the
+    radius index asked for a smaller radius first).  Used
     by :class:`ibrl.agents.InstanceAgent` when its selector is
     :class:`TopKRequesting`.
     """

@@ -60,8 +60,10 @@ import math
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.protocols import Neighbourhood
+from ibrl.core.selection import select_top_k
 from ibrl.core.state_io import state_class
-from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_flag, _is_number
+from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, HistoryState, _check_flag, _is_number
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
 from ibrl.metrics.window_embedding import WindowEmbedding, check_window_params
 
@@ -221,51 +223,71 @@ class WindowRBFMetric(HistoryMetric):
 
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
                 scratch: "WindowScratch") -> tuple[np.ndarray, np.ndarray]:
+        self.take(chain, t, scratch)
+        ids, sq = self.within(chain, t, scratch)
+        if not ids.shape[0]:
+            return _EMPTY_IDS, _EMPTY_VALS
+        return ids, self.scores_of(sq, t, scratch)
+
+    def take(self, chain, t: int, scratch: "WindowScratch") -> None:
+        """Instance ``t``'s raw window and point into ``scratch``, the window fed to the running scale (no query).
+
+        When the units change (every warm-up step, each refresh) every held
+        point is mapped again and the index dropped (rebuilt once they settle).
+        """
         emb, cap = scratch.emb, chain.capacity
         if cap is None:
             scratch.grow(t)
         s_t = t if cap is None else t % cap
         raw = self.raw_window(chain, emb, t)
         scratch.raw[s_t] = raw
-        changed = emb.observe(raw)
-        lo = chain.start
-        if changed or not emb.settled:  # new units: every held point again (and a new index once settled)
-            held = self._held_slots(chain, lo, t + 1)
+        if emb.observe(raw) or not emb.settled:  # new units: every held point again (and a new index once settled)
+            held = self._held_slots(chain, chain.start, t + 1)
             scratch.pts[held] = emb.points(scratch.raw[held])
             scratch.index = None
         else:
             scratch.pts[s_t] = emb.points(raw)
+
+    def scores_of(self, sq: np.ndarray, t: int, scratch: "WindowScratch") -> np.ndarray:
+        """The kernel values of squared distances ``sq`` (all within the reach) at anchor ``t``."""
+        h = self.width(t, scratch.emb.dim)
+        return np.exp(sq * (-0.5 / (h * h)))
+
+    def within(self, chain, t: int, scratch: "WindowScratch", radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(ids, sq)``: the candidates ``chain.start .. t - 1`` within ``radius`` of ``t``'s point, ids ascending.
+
+        ``radius`` defaults to the reach ``cutoff * h(t)``; with
+        ``match_action`` only candidates with ``t``'s action count.  ``t``
+        is the newest instance :meth:`take` took; ``sq`` are the squared
+        distances :func:`~ibrl.metrics.neighbour_index.sq_dist` gives.
+        """
+        lo, cap, emb = chain.start, chain.capacity, scratch.emb
         if t == lo:
             return _EMPTY_IDS, _EMPTY_VALS
         pts = scratch.pts
+        s_t = t if cap is None else t % cap
         x = pts[s_t]
-        h = self.width(t, emb.dim)
-        radius = float(self.cutoff) * h
+        if radius is None:
+            radius = float(self.cutoff) * self.width(t, emb.dim)
         actions = chain.actions_buf
         if not emb.settled:  # warm-up: a plain scan of the few held points
             sq = sq_dist(pts[self._held_slots(chain, lo, t)], x)
             keep = sq <= radius * radius
             if self.match_action:
                 keep &= actions[chain.slot_of(np.arange(lo, t))] == actions[s_t]
-            ids = np.flatnonzero(keep) + lo
-            sq = sq[keep]
-        else:
-            if scratch.index is None:
-                scratch.index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
+            return np.flatnonzero(keep) + lo, sq[keep]
+        if scratch.index is None:
+            scratch.index = RadiusIndex(self.index_backend, self.index_tail, self.index_growth)
 
-            def read(a, b):  # points of time ids a .. b - 1: a view unless the ring wraps
-                if cap is None:
-                    return pts[a:b]
-                sa = a % cap
-                return pts[sa : sa + b - a] if sa + b - a <= cap else pts[np.arange(a, b) % cap]
+        def read(a, b):  # points of time ids a .. b - 1: a view unless the ring wraps
+            if cap is None:
+                return pts[a:b]
+            sa = a % cap
+            return pts[sa : sa + b - a] if sa + b - a <= cap else pts[np.arange(a, b) % cap]
 
-            if self.match_action:
-                ids, sq = scratch.index.query(read, x, radius, lo, t, actions, cap or 0, int(actions[s_t]))
-            else:
-                ids, sq = scratch.index.query(read, x, radius, lo, t)
-        if not ids.shape[0]:
-            return _EMPTY_IDS, _EMPTY_VALS
-        return ids, np.exp(sq * (-0.5 / (h * h)))
+        if self.match_action:
+            return scratch.index.query(read, x, radius, lo, t, actions, cap or 0, int(actions[s_t]))
+        return scratch.index.query(read, x, radius, lo, t)
 
     # ------------------------------------------------------------ queries
     def uses_rewards(self) -> bool:
@@ -328,4 +350,96 @@ class WindowScratch:
         return self.raw.nbytes + self.pts.nbytes + (self.index.nbytes() if self.index is not None else 0)
 
 
-__all__ = ["WindowRBFMetric", "WindowScratch"]
+@state_class
+class WindowRBFState(HistoryState):
+    """window_rbf bound to a chain, with an exact top-K shortcut (:class:`~ibrl.core.protocols.TopKCapable`).
+
+    With ``include_current`` (the default) ``d_t`` does not depend on
+    ``d_{t-1}``, so :meth:`push` only takes the new instance's window in
+    (:meth:`WindowRBFMetric.take`) and the step's query waits for what is
+    asked of that instance: :meth:`sparse_scores` runs the full query (once
+    per instance), and :meth:`top_k` first asks the index for the
+    candidates within a smaller radius ``r'``.  Those decide the selection
+    when every pool holds ``k`` of them whose scores exceed the largest
+    score a candidate beyond ``r'`` can have (padded by a relative 1e-9):
+    the ``k`` best of each pool over every candidate within reach are then
+    among them, ties included, and the selector's own function
+    (:func:`~ibrl.core.selection.select_top_k`) on them gives the same
+    neighbourhood.  Otherwise the full query answers.  ``r'`` is 1.5 times
+    the farthest neighbour of the last answer, at most 0.8 of the reach
+    (``near_sq``: its square; None, the full query only, after an answer
+    with a pool short of ``k``), tried when the last full query returned
+    more than :attr:`TRY_ABOVE` candidates per neighbour asked for: it
+    changes the cost only.  With
+    ``include_current=False`` every push scores at once, as the base does,
+    and :meth:`top_k` declines.
+    """
+
+    pending = False  # the newest instance's query has not run (cur_ids / cur_vals are an older instance's)
+    near_sq = None
+    full_count = 0  # candidates the last full query returned
+    #: a smaller radius is tried only when the last full query returned more than this many candidates per neighbour
+    #: asked for (fewer: the full query costs little more than the try)
+    TRY_ABOVE = 4
+
+    def push(self) -> None:
+        if not self.metric.include_current:
+            HistoryState.push(self)
+            return
+        self.t += 1
+        self.metric.take(self.chain, self.t, self.scratch)
+        self.pending = True
+
+    def sparse_scores(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.pending:
+            self._score()
+        return super().sparse_scores()
+
+    def _score(self) -> np.ndarray:
+        """The full query at the newest instance into ``cur_ids`` / ``cur_vals``; returns the squared distances."""
+        metric, t = self.metric, self.t
+        ids, sq = metric.within(self.chain, t, self.scratch)
+        self.cur_ids, self.cur_vals = (ids, metric.scores_of(sq, t, self.scratch)) if ids.shape[0] \
+            else (_EMPTY_IDS, _EMPTY_VALS)
+        self.pending, self.full_count = False, ids.shape[0]
+        return sq
+
+    def top_k(self, k: int, pool: str) -> Neighbourhood | None:
+        """``TopKSelector(k, pool).select(chain, *self.sparse_scores())``, from the candidates within ``r'`` when they decide it."""
+        if not self.pending:
+            return None  # scored already (or include_current=False): the agent selects from sparse_scores
+        chain, metric, scratch, t = self.chain, self.metric, self.scratch, self.t
+        reach = float(metric.cutoff) * metric.width(t, scratch.emb.dim)
+        asked = k if pool == "global" else k * chain.n_actions
+        if self.near_sq is not None and self.full_count > self.TRY_ABOVE * asked and scratch.emb.settled:
+            near = math.sqrt(min(self.near_sq, 0.64 * reach * reach))  # at most 0.8 of the reach: else the full query
+            ids, sq = metric.within(chain, t, scratch, near)
+            vals = metric.scores_of(sq, t, scratch)
+            beyond = metric.scores_of(np.array([near * near]), t, scratch)[0]  # the most a farther candidate scores
+            strong = vals > beyond * (1.0 + 1e-9)
+            if pool == "global":  # (more than k: the selection sorts them then, as it does the full set)
+                decided = int(strong.sum()) >= k and ids.shape[0] > k
+            else:
+                nxt = chain.next_actions(ids[strong])
+                decided = bool((np.bincount(nxt[nxt >= 0], minlength=chain.n_actions) >= k).all())
+            if decided:
+                return self._aim(select_top_k(chain, ids - chain.start, vals, k, pool), ids, sq, k)
+        sq = self._score()
+        return self._aim(select_top_k(chain, self.cur_ids - chain.start, self.cur_vals, k, pool), self.cur_ids, sq, k)
+
+    def _aim(self, nb: Neighbourhood, ids: np.ndarray, sq: np.ndarray, k: int) -> Neighbourhood:
+        """``nb``, after setting the next ``r'`` from its farthest neighbour (the full reach unless every pool is full)."""
+        if nb.pooled:
+            chosen = nb.members(0)[0]
+            full = chosen.shape[0] == k
+        else:
+            chosen, _, bounds = nb.flat()
+            full = all(hi - lo == k for lo, hi in zip(bounds, bounds[1:]))
+        # a pool short of k within the whole reach: the next instance, close by, likely has one too (no try)
+        self.near_sq = 2.25 * float(sq[np.searchsorted(ids, chosen)].max()) if full and chosen.shape[0] else None
+        return nb
+
+
+WindowRBFMetric.state_type = WindowRBFState
+
+__all__ = ["WindowRBFMetric", "WindowRBFState", "WindowScratch"]
