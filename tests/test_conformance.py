@@ -76,7 +76,32 @@ class SharedCounter(UpdateRuleBase):
         chain.q_buf[chain.slot_of(chain.newest), 0] = float(self.steps[0])
 
 
+class CachesOnSelf(QUpdate):
+    """Learns as QUpdate does, but keeps the last reward on the rule: running state on the parameters' object."""
+
+    def update(self, chain, previous, action, reward, q_now, terminal):
+        self.last_reward = reward
+        super().update(chain, previous, action, reward, q_now, terminal)
+
+
+class _HalfBound:
+    def __init__(self, chain):
+        self.chain = chain
+
+    def update(self, previous, action, reward, q_now, terminal):
+        pass
+
+
+class BindsWithoutEndEpisode(QUpdate):
+    def bind(self, chain):
+        return _HalfBound(chain)
+
+
 @pytest.mark.parametrize("rule, message", [
+    (BindsWithoutEndEpisode(), r"^check_update_protocol failed: _HalfBound lacks end_episode of the BoundUpdate "
+                               r"protocol$"),
+    (CachesOnSelf(), r"^check_update_keeps_parameters_only failed: seed 0: learning changed the rule's own attributes "
+                     r"last_reward; keep running state in the state bind\(chain\) returns"),
     (NoEpisodeHook(), r"^check_update_protocol failed: NoEpisodeHook lacks end_episode of the UpdateRule protocol$"),
     (ShortSignature(), r"^check_update_protocol failed: update\(chain, previous, action, reward\) cannot be called as "
                        r"update\(_, _, _, _, _, _\)"),

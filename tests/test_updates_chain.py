@@ -10,6 +10,7 @@ import ibrl.envs  # noqa: F401  (registers the .POMDP problems)
 from ibrl.agents import InstanceAgent, UpdateRuleBase, WNNMLambdaUpdate, WNNMReplayUpdate, WNNMUpdate, make_agent
 from ibrl.agents.updates import NSMUpdate, QUpdate
 from ibrl.core import ConfigError, InstanceChain, Neighbourhood
+from ibrl.core.protocols import bind_update
 from tests.helpers import CueCorridor, run_episodes
 
 N_ACTIONS = 3
@@ -72,8 +73,8 @@ def eq2_by_hand(Q, nb, action, target, alpha, held=lambda i: True):
         Q[i][action] += alpha * (d / top) * (target - Q[i][action])
 
 
-def drive(rule, chain, rng, pooled, length, terminal_at_end):
-    """Feed ``length`` transitions of a new episode to ``rule`` as InstanceAgent would; returns the log."""
+def drive(state, chain, rng, pooled, length, terminal_at_end):
+    """Feed ``length`` transitions of a new episode to a rule bound to ``chain`` (``state``) as InstanceAgent would; returns the log."""
     chain.begin_episode([0.0])
     nb = random_neighbourhood(chain, rng, pooled)
     chain.q_buf[chain.slot_of(chain.newest)] = rng.normal(size=N_ACTIONS)
@@ -88,7 +89,7 @@ def drive(rule, chain, rng, pooled, length, terminal_at_end):
         q_now = np.asarray(weighted_estimate(held_rows, nb_now, [0.0] * N_ACTIONS))
         chain.q_buf[chain.slot_of(chain.newest)] = q_now
         log.append((nb, action, reward, terminal, chain.newest, q_now.copy()))
-        rule.update(chain, nb, action, reward, q_now, terminal)
+        state.update(nb, action, reward, q_now, terminal)
         nb = nb_now
     return first, log
 
@@ -111,15 +112,16 @@ def test_replay_equals_a_brute_force_reimplementation(pooled, sweeps, terminal_a
     rule.validate()
     Q = snapshot(chain)  # the reference's own copy, updated by hand
     before = {i: row[:] for i, row in Q.items()}
-    (first, row), log = drive(rule, chain, rng, pooled, 12, terminal_at_end)
+    state = rule.bind(chain)
+    (first, row), log = drive(state, chain, rng, pooled, 12, terminal_at_end)
     # online part by hand (q rows of new instances as the agent wrote them)
     Q = before
     Q[first] = row
     for nb, action, reward, terminal, t, q_now in log:
         Q[t] = list(q_now)
         eq2_by_hand(Q, nb, action, reward if terminal else reward + gamma * max(q_now), alpha)
-    assert rule.episode_length() == 12
-    rule.end_episode(chain)
+    assert state.episode_length() == 12
+    state.end_episode()
     for _ in range(sweeps):
         for k in reversed(range(len(log))):
             nb, action, reward, terminal, t, _ = log[k]
@@ -132,7 +134,7 @@ def test_replay_equals_a_brute_force_reimplementation(pooled, sweeps, terminal_a
     got = snapshot(chain)
     for i in Q:
         np.testing.assert_allclose(got[i], Q[i], rtol=1e-12, atol=1e-12, err_msg=f"instance {i}")
-    assert rule.episode_length() == 0  # forgotten after the replay
+    assert state.episode_length() == 0  # forgotten after the replay
 
 
 def test_replay_carries_a_late_reward_back_to_the_first_step_in_one_sweep():
@@ -143,15 +145,15 @@ def test_replay_carries_a_late_reward_back_to_the_first_step_in_one_sweep():
     for _ in range(5):
         chain.append(0, [0.0], 0.0)
     chain.q_buf[:] = 0.0
-    rule = WNNMReplayUpdate(alpha=1.0, gamma=0.5)
+    state = WNNMReplayUpdate(alpha=1.0, gamma=0.5).bind(chain)
     chain.begin_episode([0.0])
     for t in range(5):
         nb = Neighbourhood((np.array([t], dtype=np.int64),), (np.array([1.0]),), True)
         reward = 1.0 if t == 4 else 0.0
         chain.append(0, [0.0], reward, terminal=t == 4)
-        rule.update(chain, nb, 0, reward, np.zeros(1), t == 4)
+        state.update(nb, 0, reward, np.zeros(1), t == 4)
     assert chain.q()[:5, 0].tolist() == [0.0, 0.0, 0.0, 0.0, 1.0]
-    rule.end_episode(chain)
+    state.end_episode()
     np.testing.assert_allclose(chain.q()[:5, 0], [0.0625, 0.125, 0.25, 0.5, 1.0])
 
 
@@ -159,12 +161,12 @@ def test_replay_carries_a_late_reward_back_to_the_first_step_in_one_sweep():
 def test_replay_skips_neighbours_evicted_before_the_episode_ended(pooled):
     alpha, gamma, capacity = 0.3, 0.9, 20
     chain, rng = synthetic_episode(5, pooled, history=15, capacity=capacity)
-    rule = WNNMReplayUpdate(alpha=alpha, gamma=gamma)
-    _, log = drive(rule, chain, rng, pooled, 12, False)
+    state = WNNMReplayUpdate(alpha=alpha, gamma=gamma).bind(chain)
+    _, log = drive(state, chain, rng, pooled, 12, False)
     assert chain.start > 0  # the oldest instances were evicted during the episode
     Q = snapshot(chain)
     held = lambda i: i >= chain.start  # noqa: E731
-    rule.end_episode(chain)
+    state.end_episode()
     for k in reversed(range(len(log))):
         nb, action, reward, terminal, t, _ = log[k]
         if not held(t):
@@ -185,11 +187,11 @@ def test_replay_skips_neighbours_evicted_before_the_episode_ended(pooled):
 
 def test_replay_state_is_cleared_when_a_new_episode_begins_without_end_episode():
     chain, rng = synthetic_episode(1, True)
-    rule = WNNMReplayUpdate()
-    drive(rule, chain, rng, True, 5, False)
-    assert rule.episode_length() == 5
-    drive(rule, chain, rng, True, 3, False)  # the loop stopped mid-episode, then a new one began
-    assert rule.episode_length() == 3
+    state = WNNMReplayUpdate().bind(chain)
+    drive(state, chain, rng, True, 5, False)
+    assert state.episode_length() == 5
+    drive(state, chain, rng, True, 3, False)  # the loop stopped mid-episode, then a new one began
+    assert state.episode_length() == 3
 
 
 def test_an_extra_update_for_the_same_instance_is_not_an_episode_step():
@@ -203,7 +205,7 @@ def test_an_extra_update_for_the_same_instance_is_not_an_episode_step():
     obs, r, term, trunc, _ = env.step(0)
     agent.step(obs, r, term, trunc)
     agent.learn_from_suppressed(1, -1.0)
-    assert agent.update.episode_length() == 1
+    assert agent.update_state.episode_length() == 1
 
 
 # ------------------------------------------------------------------------ lambda
@@ -243,7 +245,7 @@ def test_lambda_equals_a_brute_force_reimplementation(pooled, lam, seed):
     Q = snapshot(chain)
     rule = WNNMLambdaUpdate(alpha=alpha, gamma=gamma, lam=lam, trace_cutoff=cutoff)
     rule.validate()
-    (first, row), log = drive(rule, chain, rng, pooled, 14, seed == 0)
+    (first, row), log = drive(rule.bind(chain), chain, rng, pooled, 14, seed == 0)
     Q[first] = row
     expected = lambda_by_hand(log, Q, alpha, gamma, lam, cutoff)
     got = snapshot(chain)
@@ -287,18 +289,18 @@ def test_traces_stay_bounded_and_are_cleared_at_episode_end():
         done = term or trunc
         a = agent.step(obs, r, term, trunc)
         if not done:
-            most = max(most, rule.n_traced_pairs())
+            most = max(most, agent.update_state.n_traced_pairs())
     assert 2 * k <= most <= bound  # traces span several steps, but no more than the cutoff allows
-    assert rule.n_traced_pairs() == 0  # end_episode cleared them
+    assert agent.update_state.n_traced_pairs() == 0  # end_episode cleared them
 
 
 def test_traces_do_not_cross_an_episode_that_began_without_end_episode():
     chain, rng = synthetic_episode(2, True)
-    rule = WNNMLambdaUpdate(lam=1.0, gamma=1.0)
-    drive(rule, chain, rng, True, 6, False)
-    assert rule.n_traced_pairs() > 0
-    drive(rule, chain, rng, True, 1, False)
-    assert rule.n_traced_pairs() <= 4  # only the new episode's one step
+    state = WNNMLambdaUpdate(lam=1.0, gamma=1.0).bind(chain)
+    drive(state, chain, rng, True, 6, False)
+    assert state.n_traced_pairs() > 0
+    drive(state, chain, rng, True, 1, False)
+    assert state.n_traced_pairs() <= 4  # only the new episode's one step
 
 
 @pytest.mark.parametrize("update", [WNNMReplayUpdate(sweeps=2), WNNMLambdaUpdate(lam=0.8, watkins=True)])
@@ -339,7 +341,7 @@ def test_the_agent_calls_end_episode_once_per_episode_and_only_when_learning():
 
 def test_every_built_in_rule_has_the_hook_and_a_rule_without_it_is_refused():
     for cls in (WNNMUpdate, NSMUpdate, QUpdate, WNNMReplayUpdate, WNNMLambdaUpdate):
-        assert cls().end_episode(InstanceChain(1, 2)) is None
+        assert bind_update(cls(), InstanceChain(1, 2)).end_episode() is None
 
     class NoHook:
         def update(self, *args):
@@ -360,3 +362,62 @@ def test_every_built_in_rule_has_the_hook_and_a_rule_without_it_is_refused():
 def test_bad_parameters_fail_validation(rule, message):
     with pytest.raises(ConfigError, match=message):
         rule.validate()
+
+
+# --------------------------------------------------------------- the memory is the agent's, not the rule's
+
+from ibrl.agents import MonteCarloUpdate, NStepReturnUpdate  # noqa: E402
+from ibrl.agents.updates_chain import EpisodeState  # noqa: E402
+
+EPISODIC = [lambda: WNNMReplayUpdate(sweeps=2), lambda: WNNMLambdaUpdate(lam=0.9), lambda: NStepReturnUpdate(n=3),
+            lambda: MonteCarloUpdate()]
+SPACE = gym.spaces.MultiDiscrete([3, 2])
+
+
+def feed(agent, n_steps, seed, episode_every=20):
+    """Drive ``agent`` on observations and rewards drawn from ``seed`` (not from its actions); returns actions and Q."""
+    rng = np.random.default_rng(seed)
+    out = []
+    if agent._proposed is None:
+        agent.begin_episode(rng.integers(0, SPACE.nvec))
+    for j in range(1, n_steps + 1):
+        done = j % episode_every == 0
+        out.append(agent.step(rng.integers(0, SPACE.nvec), float(rng.integers(0, 2)), done, False))
+        if j % 7 == 0 and not done:
+            agent.learn_from_suppressed(1, -1.0)
+        if done:
+            out.append(agent.begin_episode(rng.integers(0, SPACE.nvec)))
+    return out, agent.chain.q().tobytes()
+
+
+def episodic_agent(rule):
+    base = make_agent("nsm", SPACE, gym.spaces.Discrete(2), seed=3)
+    return InstanceAgent(SPACE, gym.spaces.Discrete(2), base.metric, base.selector, base.estimator, rule, base.policy,
+                         seed=3)
+
+
+@pytest.mark.parametrize("make_rule", EPISODIC)
+def test_an_episodic_rule_keeps_its_parameters_only_and_its_memory_is_the_agents(make_rule):
+    rule = make_rule()
+    agent = episodic_agent(rule)
+    feed(agent, 50, seed=1)  # ends mid-episode: the memory holds the running episode
+    assert vars(rule) == rule.get_params()
+    state = agent.update_state
+    assert isinstance(state, EpisodeState) and state.rule is rule and state.chain is agent.chain
+    assert agent.clone().update_state.rule is not rule
+    with pytest.raises(ConfigError, match=r"rule\.bind\(chain\)"):
+        rule.update(agent.chain, agent._previous, 0, 0.0, np.zeros(2), False)
+
+
+@pytest.mark.parametrize("make_rule", EPISODIC)
+def test_a_checkpoint_taken_mid_episode_goes_on_with_the_episode_memory(make_rule, tmp_path):
+    agent = episodic_agent(make_rule())
+    feed(agent, 50, seed=1)
+    agent.save(tmp_path / "agent.ibrl")
+    loaded = InstanceAgent.load(tmp_path / "agent.ibrl")
+    assert loaded.update_state.rule is loaded.update and loaded.update_state.chain is loaded.chain
+    forgetful = InstanceAgent.load(tmp_path / "agent.ibrl")
+    forgetful.update_state.clear()  # what a checkpoint without the memory would resume with
+    went_on, resumed, forgot = feed(agent, 30, seed=2), feed(loaded, 30, seed=2), feed(forgetful, 30, seed=2)
+    assert went_on == resumed
+    assert forgot[1] != went_on[1]  # the memory matters to what is learnt next, so the test can tell

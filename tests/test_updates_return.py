@@ -14,14 +14,15 @@ EMPTY = Neighbourhood((np.empty(0, dtype=np.int64),), (np.empty(0),), True)
 
 
 def drive(rule, episodes, n_actions=2, seed=0):
-    """Feed ``rule`` the transitions of ``episodes`` (lists of (action, reward, q_now)); return chain and ids."""
+    """Feed ``rule`` (bound to a new chain) the transitions of ``episodes`` (lists of (action, reward, q_now)); return the chain."""
     chain = InstanceChain(1, n_actions, initial_q=-7.0)
+    state = rule.bind(chain)
     for ep in episodes:
         chain.begin_episode(np.zeros(1))
         for k, (a, r, q, terminal) in enumerate(ep):
             chain.append(a, np.zeros(1), r)
-            rule.update(chain, EMPTY, a, r, np.asarray(q, dtype=float), terminal)
-        rule.end_episode(chain)
+            state.update(EMPTY, a, r, np.asarray(q, dtype=float), terminal)
+        state.end_episode()
     return chain
 
 
@@ -63,14 +64,15 @@ def test_written_values_are_the_returns(seed, n, gamma):
 def test_monte_carlo_waits_for_the_end_and_alpha_blends():
     rule = MonteCarloUpdate(gamma=0.5, alpha=0.5)
     chain = InstanceChain(1, 2, initial_q=0.0)
+    state = rule.bind(chain)
     chain.begin_episode(np.zeros(1))
     for r in (1.0, 1.0):
         chain.append(0, np.zeros(1), r)
-        rule.update(chain, EMPTY, 0, r, np.zeros(2), False)
-    assert rule.pending() == 2 and chain.q_buf[0, 0] == 0.0  # nothing written mid-episode
+        state.update(EMPTY, 0, r, np.zeros(2), False)
+    assert state.pending() == 2 and chain.q_buf[0, 0] == 0.0  # nothing written mid-episode
     chain.append(1, np.zeros(1), 4.0)
-    rule.update(chain, EMPTY, 1, 4.0, np.zeros(2), True)
-    assert rule.pending() == 0
+    state.update(EMPTY, 1, 4.0, np.zeros(2), True)
+    assert state.pending() == 0
     # returns 1 + .5 (1 + .5 * 4) = 2.5, 1 + .5 * 4 = 3, 4; alpha 0.5 from 0
     np.testing.assert_allclose(chain.q_buf[:3, :].max(axis=1), [1.25, 1.5, 2.0])
 

@@ -6,14 +6,18 @@ One step of the loop, after the environment answered action ``a_t``::
     positions, d = metric_state.sparse_scores() # history match against s_t
     N_t = selector.select(chain, positions, d)  # K nearest
     Q(s_t) = estimator.estimate(chain, N_t)     # stored as Q[t, ·]
-    update.update(chain, N_{t-1}, a_t, r_t, Q(s_t), terminated)
-    update.end_episode(chain)                   # only when the episode ended
+    update_state.update(N_{t-1}, a_t, r_t, Q(s_t), terminated)
+    update_state.end_episode()                  # only when the episode ended
     a_{t+1} = policy.select(Q(s_t), greedy, PolicyContext(chain, N_t))
 
 ``metric_state = metric.bind(chain)`` is the metric's running state on the
-agent's chain (:class:`ibrl.metrics.HistoryState`), made when the agent is
-built; the agent owns the chain and its bound state, and its checkpoints
-store both.  When the bound state is
+agent's chain (:class:`ibrl.metrics.HistoryState`) and ``update_state``
+the update rule's (:func:`~ibrl.core.protocols.bind_update`: the memory of a
+rule that remembers the running episode, an
+:class:`~ibrl.agents.updates_chain.EpisodeState`; for a rule without one,
+the rule called with the chain), both made when the agent is built; the
+parts stay their parameters, the agent owns the chain and the bound states,
+and its checkpoints store them.  When the bound state is
 :class:`~ibrl.core.protocols.TopKCapable` (an exact shortcut, see
 :meth:`ibrl.metrics.top_k_path.HardMatchState.top_k`) and the selector
 :class:`~ibrl.core.protocols.TopKRequesting`, the two middle lines are one
@@ -41,6 +45,7 @@ import numpy as np
 from ibrl.agents import _kernels
 from ibrl.agents.base import BaseAgent
 from ibrl.agents.diagnostics import TrueStateStore, neighbourhood_purity, true_state_of
+from ibrl.agents.updates_chain import EpisodicUpdate
 from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import (
@@ -56,6 +61,7 @@ from ibrl.core.protocols import (
     UpdateRule,
     Validating,
     bind_metric,
+    bind_update,
     missing_methods,
 )
 
@@ -145,6 +151,7 @@ class InstanceAgent(BaseAgent):
         if isinstance(metric, ChainChecking):  # e.g. WNNM: do its global features fit?
             metric.check_chain(self.chain)
         self.metric_state = bind_metric(metric, self.chain)
+        self.update_state = bind_update(update, self.chain)
         self.policy.seed(seed)
         _kernels.KERNELS.usable()  # compiles the per-step kernels in the background; numpy answers meanwhile
         self._neighbourhood = None
@@ -169,6 +176,10 @@ class InstanceAgent(BaseAgent):
             legacy = metric.pop_legacy_state() if isinstance(metric, HistoryMetric) else {}
             self.metric_state = (metric.state_type.from_legacy(metric, self.chain, legacy) if legacy
                                  else bind_metric(metric, self.chain))
+        if "update_state" not in state:  # saved before bound states: an episodic rule held its memory
+            rule = self.update
+            self.update_state = (rule.state_from_legacy(self.chain) if isinstance(rule, EpisodicUpdate)
+                                 else bind_update(rule, self.chain))
         self._bind_capabilities()
 
     #: Use the metric's exact ``top_k`` shortcut when metric and selector offer it (False: always score and select).
@@ -209,10 +220,10 @@ class InstanceAgent(BaseAgent):
             self.true_states.record(chain.newest, true_state_of(info), chain.start)
         q = self._evaluate_newest()
         if self.learning and previous is not None:
-            self.update.update(self.chain, previous, action, reward, q, bool(terminated))
+            self.update_state.update(previous, action, reward, q, bool(terminated))
         if terminated or truncated:
             if self.learning:
-                self.update.end_episode(self.chain)
+                self.update_state.end_episode()
             self._proposed = None
             return int(np.argmax(q))
         self._proposed = self.policy.select(q, self.greedy, PolicyContext(self.chain, self._neighbourhood))
@@ -272,7 +283,7 @@ class InstanceAgent(BaseAgent):
         action = self._check_executed(action)
         reward = self._check_reward(reward)
         if self.learning and self._previous is not None:
-            self.update.update(self.chain, self._previous, action, reward, np.zeros(self.n_actions), True)
+            self.update_state.update(self._previous, action, reward, np.zeros(self.n_actions), True)
 
     def action_values(self) -> np.ndarray:
         """``Q(s_t, ·)`` of the newest instance (a copy)."""

@@ -56,11 +56,10 @@ class WNNMUpdate(UpdateRuleBase):
     gets the full rate), ``"sum"`` (``d_i / sum d``: the update's total mass
     is α), or ``"raw"`` (``d_i`` as in the paper; since ``d`` grows with the
     match length, ``α d > 1`` overshoots the target, and a RuntimeWarning
-    says so once).  ``alpha`` in (0, 1], ``gamma`` in [0, 1]; ``validate()``
+    says so, once per ``alpha`` under Python's default warning filter: the
+    rule keeps no flag of its own).  ``alpha`` in (0, 1], ``gamma`` in [0, 1]; ``validate()``
     raises ConfigError otherwise (InstanceAgent calls it at construction).
     """
-
-    _warned = False  # the weights='raw' overshoot warning was given
 
     def __init__(self, alpha: float = 0.2, gamma: float = 0.9, weights: str = "max"):
         self.alpha = alpha
@@ -77,18 +76,17 @@ class WNNMUpdate(UpdateRuleBase):
         """The factor ``c`` with ``α ŵ_i = c · d_i`` for the neighbours' scores ``d`` (non-empty, > 0).
 
         ``α / max d`` (``weights="max"``), ``α / sum d`` (``"sum"``) or ``α``
-        (``"raw"``, which warns once when ``α · max d > 1`` overshoots).
+        (``"raw"``, which warns when ``α · max d > 1`` overshoots).
         """
         listed = d.tolist()  # K is small: Python reductions beat numpy calls
         if self.weights == "max":
             return self.alpha / max(listed)
         if self.weights == "sum":
             return self.alpha / _kernels.sequential_sum(listed)  # the kernel's order
-        top = max(listed)
-        if self.alpha * top > 1.0 and not self._warned:
-            self._warned = True
+        if self.alpha * max(listed) > 1.0:
+            # one message per alpha, so the default filter shows it once, not every step
             warnings.warn(
-                f"wnnm update with weights='raw': alpha * d = {self.alpha * top:.3g} > 1 overshoots the "
+                f"wnnm update with weights='raw' and alpha = {self.alpha}: alpha * d > 1 overshoots the "
                 "target (raw scores grow with the match length); consider weights='max'",
                 RuntimeWarning,
                 stacklevel=3,

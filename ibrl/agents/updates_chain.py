@@ -10,10 +10,14 @@ it further within an episode, both built on eq. 2:
 * ``wnnm_lambda`` (:class:`WNNMLambdaUpdate`): eq. 2 with eligibility
   traces over instance-action pairs (naive Q(λ)).
 
-Both keep per-episode state (bounded by the episode length) and clear it in
-``end_episode`` or when they see a new episode begin.  A second ``update``
-for the same newest instance (the agent's ``learn_from_suppressed``) is
-applied as plain eq. 2 and not remembered: it is not a step of the episode.
+Both remember the running episode (bounded by its length), and that memory
+is not the rule's: a rule is its parameters (:class:`EpisodicUpdate`), and
+``state = rule.bind(chain)`` is its memory on one chain (an
+:class:`EpisodeState`), which the agent owns and saves.  The state is
+cleared at ``end_episode`` or when a new episode begins.  A second
+``update`` for the same newest instance (the agent's
+``learn_from_suppressed``) is applied as plain eq. 2 and not remembered: it
+is not a step of the episode.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ import numpy as np
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
-from ibrl.agents.updates import WNNMUpdate
+from ibrl.agents.updates import UpdateRuleBase, WNNMUpdate
+from ibrl.core.state_io import state_class
 
 
 def _held(chain, ids: np.ndarray) -> np.ndarray:
@@ -46,26 +51,119 @@ def _held_neighbourhood(chain, nb: Neighbourhood) -> Neighbourhood:
     return Neighbourhood(tuple(ids), tuple(scores), nb.pooled)
 
 
-class _EpisodeState:
-    """Mixin: recognise a new episode and the agent's extra (suppressed-proposal) updates."""
+@state_class
+class EpisodeState:
+    """An :class:`EpisodicUpdate` rule bound to one chain: what it remembers of the running episode.
 
-    _episode_key: tuple | None = None  # (chain uid, episode count) of the running episode
-    _last_newest: tuple | None = None  # (chain uid, newest time id) of the last update
+    Made by ``rule.bind(chain)``; the agent owns it (``agent.update_state``)
+    and its checkpoints store it, while the rule stays its parameters.
+    ``update(previous, action, reward, q_now, terminal)`` and
+    ``end_episode()`` are the :class:`~ibrl.core.UpdateRule` calls for this
+    chain.  Attributes: ``rule``, ``chain``, ``episode`` (the chain's
+    ``n_episodes`` when the memory began: a new episode clears it), ``newest``
+    (the time id of the last episode step: a second ``update`` for it is the
+    agent's extra, suppressed-proposal call) and the rule's own memory, set
+    by :meth:`clear` (subclasses).
+    """
 
-    def _is_new_step(self, chain) -> bool:
-        """True for the first ``update`` of a newest instance; clears the state when an episode began."""
-        key = (chain.uid, chain.n_episodes)
-        if self._episode_key != key:
-            self._episode_key = key
-            self._clear()
-        newest = chain.newest
-        if self._last_newest == (chain.uid, newest):
-            return False
-        self._last_newest = (chain.uid, newest)
-        return True
+    def __init__(self, rule, chain):
+        self.rule, self.chain = rule, chain
+        self.episode = chain.n_episodes
+        self.newest = None
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the running episode (subclasses reset their memory here)."""
+
+    def update(self, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
+        """The rule's update for the transition into the chain's newest instance, with this memory."""
+        chain = self.chain
+        if self.episode != chain.n_episodes:  # an episode began without end_episode (the loop stopped mid-episode)
+            self.episode = chain.n_episodes
+            self.clear()
+        new_step = self.newest != chain.newest
+        self.newest = chain.newest
+        self.rule.learn(self, new_step, previous, action, reward, q_now, terminal)
+
+    def end_episode(self) -> None:
+        """The episode ended at the chain's newest instance: the rule finishes it, then the memory is cleared."""
+        self.rule.finish(self)
+        self.clear()
 
 
-class WNNMReplayUpdate(_EpisodeState, WNNMUpdate):
+class EpisodicUpdate(UpdateRuleBase):
+    """Base of the update rules that remember the running episode: the rule is its parameters, the memory a bound state.
+
+    ``bind(chain)`` returns the rule's :attr:`state_type` (an
+    :class:`EpisodeState`) on ``chain``: :class:`ibrl.agents.InstanceAgent`
+    binds its rule once, when it is built, and calls the state's ``update``
+    and ``end_episode``.  A subclass writes ``learn(state, new_step,
+    previous, action, reward, q_now, terminal)`` (``new_step`` False for a
+    second call at the same newest instance) and ``finish(state)`` (the
+    episode ended; the state is cleared after it).  The rule itself has no
+    memory, so its own ``update(chain, ...)`` and ``end_episode(chain)``
+    raise ConfigError: bind it first.
+    """
+
+    #: the class of the bound state (an EpisodeState subclass with the rule's memory)
+    state_type: type = EpisodeState
+
+    def bind(self, chain) -> EpisodeState:
+        """This rule's memory on ``chain``, empty (see :class:`EpisodeState`)."""
+        return self.state_type(self, chain)
+
+    def update(self, chain, previous, action, reward, q_now, terminal) -> None:
+        raise ConfigError(f"{type(self).__name__} remembers the running episode: bind it to the chain, "
+                          "state = rule.bind(chain), and call state.update(previous, action, reward, q_now, terminal)")
+
+    def end_episode(self, chain) -> None:
+        raise ConfigError(f"{type(self).__name__} remembers the running episode: call end_episode() on its bound "
+                          "state, rule.bind(chain)")
+
+    def learn(self, state, new_step: bool, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray,
+              terminal: bool) -> None:
+        """:meth:`ibrl.core.UpdateRule.update` on ``state.chain`` with the memory ``state``; ``new_step`` False for a repeat call."""
+        raise NotImplementedError(f"{type(self).__name__} must implement learn")
+
+    def finish(self, state) -> None:
+        """The episode ended (the state is cleared next); default: nothing to do."""
+
+    # ------------------------------------------------------------ files written before bound states
+    #: private attributes an old rule kept its memory in -> the state's attribute
+    _LEGACY_MEMORY: dict = {}
+
+    def state_from_legacy(self, chain) -> EpisodeState:
+        """The bound state of a rule saved when it kept its memory in its own attributes, which are removed from it.
+
+        The memory is taken over where it belongs to ``chain``'s running
+        episode; otherwise the state starts empty, as the old rule would
+        have cleared it at its next update.
+        """
+        legacy = {name: self.__dict__.pop(name) for name in [n for n in self.__dict__ if n.startswith("_")]}
+        state = self.bind(chain)
+        if legacy.get("_episode_key") == (chain.uid, chain.n_episodes):
+            for old, new in self._LEGACY_MEMORY.items():
+                if old in legacy:
+                    setattr(state, new, legacy[old])
+        last = legacy.get("_last_newest")
+        if last is not None and last[0] == chain.uid:
+            state.newest = last[1]
+        return state
+
+
+@state_class
+class ReplayState(EpisodeState):
+    """:class:`WNNMReplayUpdate`'s memory on a chain: ``steps``, one ``(N_{t-1}, a_t, r_t, terminal, t)`` per transition."""
+
+    def clear(self) -> None:
+        self.steps: list[tuple[Neighbourhood, int, float, bool, int]] = []
+
+    def episode_length(self) -> int:
+        """Number of transitions remembered for the running episode."""
+        return len(self.steps)
+
+
+class WNNMReplayUpdate(EpisodicUpdate, WNNMUpdate):
     """Eq. 2 online, plus ``sweeps`` backward replays of each finished episode (``end_episode``).
 
     The rule remembers, for each step ``t`` of the running episode, the
@@ -93,7 +191,8 @@ class WNNMReplayUpdate(_EpisodeState, WNNMUpdate):
     :class:`ibrl.agents.WNNMUpdate` (ConfigError from ``validate()``).
     """
 
-    _steps: list | tuple = ()  # the running episode's steps (a list from the first update on)
+    state_type = ReplayState
+    _LEGACY_MEMORY = {"_steps": "steps"}
 
     def __init__(self, alpha: float = 0.2, gamma: float = 0.9, weights: str = "max", sweeps: int = 1):
         self.alpha = alpha
@@ -106,17 +205,11 @@ class WNNMReplayUpdate(_EpisodeState, WNNMUpdate):
         if isinstance(self.sweeps, bool) or not isinstance(self.sweeps, (int, np.integer)) or self.sweeps < 1:
             raise ConfigError(f"wnnm_replay update: sweeps must be an integer >= 1, got {self.sweeps!r}")
 
-    def _clear(self) -> None:
-        self._steps: list[tuple[Neighbourhood, int, float, bool, int]] = []
-
-    def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
-        if self._is_new_step(chain):
-            self._steps.append((previous, int(action), float(reward), bool(terminal), chain.newest))
-        super().update(chain, previous, action, reward, q_now, terminal)
-
-    def episode_length(self) -> int:
-        """Number of transitions remembered for the running episode."""
-        return len(self._steps)
+    def learn(self, state: ReplayState, new_step: bool, previous: Neighbourhood, action: int, reward: float,
+              q_now: np.ndarray, terminal: bool) -> None:
+        if new_step:
+            state.steps.append((previous, int(action), float(reward), bool(terminal), state.chain.newest))
+        WNNMUpdate.update(self, state.chain, previous, action, reward, q_now, terminal)
 
     def _estimate(self, chain, nb: Neighbourhood, t: int) -> np.ndarray:
         """``Q̂(s_t, ·)`` from ``s_t``'s neighbourhood ``nb`` with current values (eq. 1)."""
@@ -135,9 +228,9 @@ class WNNMReplayUpdate(_EpisodeState, WNNMUpdate):
                 q[a] = float(w @ chain.q_buf[chain.slot_of(ids[keep]), a]) / float(w.sum())
         return q
 
-    def end_episode(self, chain) -> None:
-        """Replay the finished episode backwards ``sweeps`` times, then forget it."""
-        steps = self._steps
+    def finish(self, state: ReplayState) -> None:
+        """Replay the finished episode backwards ``sweeps`` times (the state then forgets it)."""
+        chain, steps = state.chain, state.steps
         for _ in range(int(self.sweeps)):
             for k in range(len(steps) - 1, -1, -1):
                 previous, action, reward, terminal, t = steps[k]
@@ -150,10 +243,21 @@ class WNNMReplayUpdate(_EpisodeState, WNNMUpdate):
                 else:
                     q_t = self._estimate(chain, steps[k + 1][0], t)
                 WNNMUpdate.update(self, chain, _held_neighbourhood(chain, previous), action, reward, q_t, terminal)
-        self._clear()
 
 
-class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
+@state_class
+class TraceState(EpisodeState):
+    """:class:`WNNMLambdaUpdate`'s memory on a chain: ``segments``, one ``(time ids, action, α·trace per id)`` per traced step."""
+
+    def clear(self) -> None:
+        self.segments: list[tuple[np.ndarray, int, np.ndarray]] = []
+
+    def n_traced_pairs(self) -> int:
+        """Number of instance-action pairs currently holding a trace (repeats across steps counted)."""
+        return sum(ids.shape[0] for ids, _, _ in self.segments)
+
+
+class WNNMLambdaUpdate(EpisodicUpdate, WNNMUpdate):
     """Eq. 2 with eligibility traces over neighbourhoods: naive Q(λ), accumulating traces.
 
     At the transition ``t-1 -> t`` with action ``a = a_t``, neighbours
@@ -187,7 +291,8 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
     ``validate()``).
     """
 
-    _segments: list | tuple = ()  # the traced steps (a list from the first update on)
+    state_type = TraceState
+    _LEGACY_MEMORY = {"_segments": "segments"}
 
     def __init__(self, alpha: float = 0.2, gamma: float = 0.9, weights: str = "max", lam: float = 0.9,
                  trace_cutoff: float = 0.01, watkins: bool = False):
@@ -207,17 +312,11 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
         if not isinstance(self.watkins, (bool, np.bool_)):
             raise ConfigError(f"wnnm_lambda update: watkins must be true or false, got {self.watkins!r}")
 
-    def _clear(self) -> None:
-        # one segment per traced step: (time ids, action, α·trace per id)
-        self._segments: list[tuple[np.ndarray, int, np.ndarray]] = []
-
-    def n_traced_pairs(self) -> int:
-        """Number of instance-action pairs currently holding a trace (repeats across steps counted)."""
-        return sum(ids.shape[0] for ids, _, _ in self._segments)
-
-    def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
-        if not self._is_new_step(chain):
-            super().update(chain, previous, action, reward, q_now, terminal)
+    def learn(self, state: TraceState, new_step: bool, previous: Neighbourhood, action: int, reward: float,
+              q_now: np.ndarray, terminal: bool) -> None:
+        chain = state.chain
+        if not new_step:
+            WNNMUpdate.update(self, chain, previous, action, reward, q_now, terminal)
             return
         decay = float(self.gamma) * float(self.lam)
         floor = float(self.alpha) * float(self.trace_cutoff)  # traces are stored scaled by α
@@ -225,16 +324,16 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
         if self.watkins and chain.held(before):
             row = chain.q_buf[chain.slot_of(before)]
             if row[action] < row.max():
-                self._segments = []
+                state.segments = []
         kept = []
-        for ids, b, e in self._segments:
+        for ids, b, e in state.segments:
             e = e * decay
             keep = (e >= floor) & (ids >= chain.start)
             if keep.all():
                 kept.append((ids, b, e))
             elif keep.any():
                 kept.append((ids[keep], b, e[keep]))
-        self._segments = kept
+        state.segments = kept
         ids, d = previous.ids[action], previous.scores[action]
         delta = 0.0
         if kept:
@@ -246,22 +345,18 @@ class WNNMLambdaUpdate(_EpisodeState, WNNMUpdate):
                 delta = float(w @ (target - current)) / float(w.sum())
             elif chain.held(before):
                 delta = target - float(chain.q_buf[chain.slot_of(before), action])
-        super().update(chain, previous, action, reward, q_now, terminal)  # eq. 2 on N_{t-1}, exactly
+        WNNMUpdate.update(self, chain, previous, action, reward, q_now, terminal)  # eq. 2 on N_{t-1}, exactly
         for seg_ids, b, e in kept:
             column = chain.q_buf[:, b]
             slots = chain.slot_of(seg_ids)
             column[slots] = column[slots] + e * delta
         if terminal:
-            self._segments = []
+            state.segments = []
         elif ids.shape[0]:
-            self._segments.append((ids, int(action), d * self.spreading_coefficient(d)))
-
-    def end_episode(self, chain) -> None:
-        """Clear the traces: no credit crosses an episode boundary."""
-        self._clear()
+            state.segments.append((ids, int(action), d * self.spreading_coefficient(d)))
 
 
 UPDATES.register("wnnm_replay", WNNMReplayUpdate)
 UPDATES.register("wnnm_lambda", WNNMLambdaUpdate)
 
-__all__ = ["WNNMReplayUpdate", "WNNMLambdaUpdate"]
+__all__ = ["EpisodeState", "EpisodicUpdate", "ReplayState", "TraceState", "WNNMReplayUpdate", "WNNMLambdaUpdate"]

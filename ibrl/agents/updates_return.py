@@ -37,7 +37,9 @@ the chain alone, so a fresh rule on the same chain reads the same cap;
 before the cap).
 
 Memory: the pending transitions of the running episode (at most ``n``,
-or the episode for ``mc``).  A second ``update`` for the same newest
+or the episode for ``mc``), held by the rule's bound state on the chain
+(``rule.bind(chain)``, a :class:`ReturnState`; the rule is its
+parameters, see :class:`ibrl.agents.updates_chain.EpisodicUpdate`).  A second ``update`` for the same newest
 instance (a reflex-vetoed proposal, :meth:`InstanceAgent.learn_from_suppressed`)
 writes its reward as the return of the vetoed action at once.  Instances
 evicted from a chain with a ``capacity`` are skipped.
@@ -47,11 +49,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ibrl.agents.updates import UpdateRuleBase, _check_gamma, _check_rate
-from ibrl.agents.updates_chain import _EpisodeState
+from ibrl.agents.updates import _check_gamma, _check_rate
+from ibrl.agents.updates_chain import EpisodeState, EpisodicUpdate
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
+from ibrl.core.state_io import state_class
 
 
 #: what a bootstrapped return reads (NStepReturnUpdate's ``bootstrap``)
@@ -74,7 +77,25 @@ def return_bound(chain, gamma: float) -> float:
     return r_max / (1.0 - gamma) if r_max >= 0 else r_max
 
 
-class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
+@state_class
+class ReturnState(EpisodeState):
+    """:class:`NStepReturnUpdate`'s memory on a chain: the transitions awaiting their return and the newest bootstrap.
+
+    ``transitions``: ``(time id, next action, reward after it)``, oldest
+    first; ``bootstrap``: what the newest instance's return is cut at
+    (``max_a Q`` as the rule's ``bootstrap`` reads it, 0 after a terminal step).
+    """
+
+    def clear(self) -> None:
+        self.transitions: list[tuple[int, int, float]] = []
+        self.bootstrap = 0.0
+
+    def pending(self) -> int:
+        """Transitions of the running episode whose return is not written yet."""
+        return len(self.transitions)
+
+
+class NStepReturnUpdate(EpisodicUpdate):
     """``Q[i, a_{i+1}] += α (G_i^{(n)} − Q[i, a_{i+1}])`` for every instance ``i`` (see the module docstring).
 
     ``n``: an int >= 0 (0: Monte-Carlo, the return to the episode's end);
@@ -82,7 +103,8 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
     :data:`BOOTSTRAPS` (see the module docstring).  ConfigError from ``validate()``.
     """
 
-    _pending: list | tuple = ()  # transitions awaiting their return (a list from the first update on)
+    state_type = ReturnState
+    _LEGACY_MEMORY = {"_pending": "transitions", "_bootstrap": "bootstrap"}
     #: a rule loaded from a state file written before ``bootstrap`` existed goes on with the rule it ran
     bootstrap = "estimate"
 
@@ -101,14 +123,6 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
             raise ConfigError(f"{type(self).__name__}: bootstrap must be one of {', '.join(map(repr, BOOTSTRAPS))}, "
                               f"got {self.bootstrap!r}")
 
-    def _clear(self) -> None:
-        self._pending: list[tuple[int, int, float]] = []  # (time id, next action, reward after it)
-        self._bootstrap = 0.0  # max_a Q of the newest instance, 0 after a terminal step
-
-    def pending(self) -> int:
-        """Transitions of the running episode whose return is not written yet."""
-        return len(self._pending)
-
     def bootstrap_value(self, chain, q_now: np.ndarray) -> float:
         """What a return cut at an instance with estimate ``q_now`` bootstraps from (see ``bootstrap``)."""
         value = max(q_now.tolist())
@@ -122,35 +136,37 @@ class NStepReturnUpdate(_EpisodeState, UpdateRuleBase):
             q = float(chain.q_buf[slot, action])
             chain.q_buf[slot, action] = q + float(self.alpha) * (target - q)
 
-    def update(self, chain, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
+    def learn(self, state: ReturnState, new_step: bool, previous: Neighbourhood, action: int, reward: float,
+              q_now: np.ndarray, terminal: bool) -> None:
+        chain = state.chain
         before = chain.newest - 1
-        if not self._is_new_step(chain):  # a vetoed proposal: it ended there with this reward
+        if not new_step:  # a vetoed proposal: it ended there with this reward
             self._write(chain, before, int(action), float(reward))
             return
-        self._pending.append((before, int(action), float(reward)))
-        self._bootstrap = 0.0 if terminal else self.bootstrap_value(chain, q_now)
+        pending = state.transitions
+        pending.append((before, int(action), float(reward)))
+        state.bootstrap = 0.0 if terminal else self.bootstrap_value(chain, q_now)
         if terminal:
-            self._flush(chain)
-        elif self.n and len(self._pending) == self.n:
-            gamma, ret = float(self.gamma), self._bootstrap
-            for _, _, r in reversed(self._pending):
+            self._flush(state)
+        elif self.n and len(pending) == self.n:
+            gamma, ret = float(self.gamma), state.bootstrap
+            for _, _, r in reversed(pending):
                 ret = r + gamma * ret
-            t, a, _ = self._pending.pop(0)
+            t, a, _ = pending.pop(0)
             self._write(chain, t, a, ret)
 
-    def _flush(self, chain) -> None:
+    def _flush(self, state: ReturnState) -> None:
         """Write every pending transition's return, bootstrapped from the newest estimate (0 after a terminal step)."""
-        gamma, ret = float(self.gamma), self._bootstrap
-        for t, a, r in reversed(self._pending):
+        gamma, ret = float(self.gamma), state.bootstrap
+        for t, a, r in reversed(state.transitions):
             ret = r + gamma * ret
-            self._write(chain, t, a, ret)
-        self._pending = []
+            self._write(state.chain, t, a, ret)
+        state.transitions = []
 
-    def end_episode(self, chain) -> None:
-        """Write the pending returns (a cut-off episode bootstraps from its last estimate), then forget the episode."""
-        if self._pending:
-            self._flush(chain)
-        self._clear()
+    def finish(self, state: ReturnState) -> None:
+        """Write the pending returns (a cut-off episode bootstraps from its last estimate); the state then forgets the episode."""
+        if state.transitions:
+            self._flush(state)
 
 
 class MonteCarloUpdate(NStepReturnUpdate):
@@ -166,4 +182,4 @@ class MonteCarloUpdate(NStepReturnUpdate):
 UPDATES.register("nstep", NStepReturnUpdate)
 UPDATES.register("mc", MonteCarloUpdate)
 
-__all__ = ["NStepReturnUpdate", "MonteCarloUpdate"]
+__all__ = ["ReturnState", "NStepReturnUpdate", "MonteCarloUpdate"]

@@ -6,12 +6,15 @@ Each checker runs named checks, one per property of the contract in
 
 * :func:`check_update_rule` (an :class:`~ibrl.core.UpdateRule`):
   ``check_update_protocol`` (the methods, their signatures, ``validate``,
-  ``clone``), ``check_update_writes_q_only`` (on random chains with
+  ``clone``; for a :class:`~ibrl.core.protocols.Bindable` rule, the bound
+  state's methods), ``check_update_writes_q_only`` (on random chains with
   episodes, eviction and the agent's extra suppressed-proposal call:
   returns None, changes nothing but ``Q`` values, which stay finite),
   ``check_update_determinism`` (clones agree bit for bit; a rule used on
-  another chain first starts over) and ``check_update_episode_reset``
-  (after ``end_episode`` the rule learns as a fresh one would);
+  another chain first starts over), ``check_update_episode_reset``
+  (after ``end_episode`` the rule learns as a fresh one would) and
+  ``check_update_keeps_parameters_only`` (learning leaves the rule's
+  attributes as they were: running state lives in the bound state);
 * :func:`check_policy` (a :class:`~ibrl.core.Policy`):
   ``check_policy_protocol``, ``check_policy_greedy`` (a maximiser, with or
   without a context, ties included), ``check_policy_range`` (exploring
@@ -22,7 +25,8 @@ else ``copy.deepcopy``) and never change it.  The chains are those of
 :func:`ibrl.core.check_metric` (:class:`ibrl.core.check.CheckSettings`);
 the neighbourhoods a rule and a policy get are the ``k`` most similar held
 instances under a simple hard match, pooled or per action, driven as
-:class:`ibrl.agents.InstanceAgent` drives its parts.  Agents have their
+:class:`ibrl.agents.InstanceAgent` drives its parts (a rule through
+:func:`~ibrl.core.protocols.bind_update`, bound to each chain once).  Agents have their
 own checker, :func:`ibrl.core.check_agent`.
 """
 
@@ -35,7 +39,17 @@ from typing import Any, Callable
 import numpy as np
 
 from ibrl.core.check import CheckError, CheckSettings, _feed, _fresh
-from ibrl.core.protocols import Neighbourhood, Policy, PolicyContext, UpdateRule, Validating, missing_methods
+from ibrl.core.protocols import (
+    Bindable,
+    BoundUpdate,
+    Neighbourhood,
+    Policy,
+    PolicyContext,
+    UpdateRule,
+    Validating,
+    bind_update,
+    missing_methods,
+)
 
 
 # ---------------------------------------------------------------- shared helpers
@@ -113,9 +127,9 @@ def _estimate(chain, nb: Neighbourhood) -> np.ndarray:
     return q
 
 
-def _run_rule(rule, chain, stream, pooled: bool, suppressed_every: int = 7, observe=None) -> None:
-    """Drive ``rule`` as :class:`ibrl.agents.InstanceAgent` does over ``stream`` (episode ends: every other one terminal)."""
-    nb = None
+def _run_rule(bound, stream, pooled: bool, suppressed_every: int = 7, observe=None) -> None:
+    """Drive a rule bound to its chain (``bound``) as :class:`ibrl.agents.InstanceAgent` does over ``stream`` (episode ends: every other one terminal)."""
+    chain, nb = bound.chain, None
     for step, item in enumerate(stream):
         ends = step + 1 == len(stream) or stream[step + 1][0] is None
         terminal = ends and chain.n_episodes % 2 == 1
@@ -133,14 +147,14 @@ def _run_rule(rule, chain, stream, pooled: bool, suppressed_every: int = 7, obse
                 calls.append(((action + 1) % chain.n_actions, -1.0, np.zeros(chain.n_actions), True))
             for call in calls:
                 before = observe(chain) if observe else None
-                out = rule.update(chain, previous, *call)
+                out = bound.update(previous, *call)
                 if out is not None:
                     raise CheckError(f"step {step}: update returned {out!r}, not None")
                 if observe:
                     observe(chain, before, f"step {step}, update{call[:2]}")
         if ends and action is not None:  # the agent calls it from step, when an episode ended
             before = observe(chain) if observe else None
-            out = rule.end_episode(chain)
+            out = bound.end_episode()
             if out is not None:
                 raise CheckError(f"step {step}: end_episode returned {out!r}, not None")
             if observe:
@@ -153,9 +167,22 @@ def _streams(settings: CheckSettings):
 
 
 # ---------------------------------------------------------------- update rules
+def _bound(rule, chain):
+    """``rule`` bound to ``chain`` as the agent binds it; CheckError unless the bound state is on ``chain``."""
+    bound = bind_update(rule, chain)
+    if getattr(bound, "chain", None) is not chain:
+        raise CheckError(f"{type(rule).__name__}.bind(chain) returned a {type(bound).__name__} whose .chain is not the "
+                         "chain it was bound to")
+    return bound
+
+
 def check_update_protocol(rule, settings: CheckSettings) -> None:
-    """``update`` and ``end_episode`` exist and take ibrl's arguments; ``validate`` returns None; ``clone`` round-trips."""
-    _check_methods(rule, UpdateRule, {"update": (6, ()), "end_episode": (1, ())})
+    """``update`` and ``end_episode`` exist and take ibrl's arguments (a bindable rule's: its bound state's); ``validate`` returns None; ``clone`` round-trips."""
+    if isinstance(rule, Bindable):
+        bound = _bound(_copy(rule), settings.chain(settings.seeds[0]))
+        _check_methods(bound, BoundUpdate, {"update": (5, ()), "end_episode": (0, ())})
+    else:
+        _check_methods(rule, UpdateRule, {"update": (6, ()), "end_episode": (1, ())})
     _check_params(rule)
 
 
@@ -179,7 +206,7 @@ def check_update_writes_q_only(rule, settings: CheckSettings) -> None:
             for pooled in (True, False):
                 where = f"seed {seed}, capacity {capacity}, {'global' if pooled else 'per_action'} pool"
                 try:
-                    _run_rule(_copy(rule), settings.chain(seed, capacity), stream, pooled, observe=observe)
+                    _run_rule(_bound(_copy(rule), settings.chain(seed, capacity)), stream, pooled, observe=observe)
                 except CheckError as exc:
                     raise CheckError(f"{where}, {exc}") from None
 
@@ -189,11 +216,12 @@ def check_update_determinism(rule, settings: CheckSettings) -> None:
     for seed, stream in _streams(settings):
         for pooled in (True, False):
             used = _copy(rule)
-            _run_rule(used, settings.chain(seed + 1), settings.stream(np.random.default_rng(seed + 7), 60), pooled)
+            _run_rule(_bound(used, settings.chain(seed + 1)), settings.stream(np.random.default_rng(seed + 7), 60),
+                      pooled)
             runs = []
             for r in (_copy(rule), _copy(rule), used):
                 chain = settings.chain(seed)
-                _run_rule(r, chain, stream, pooled)
+                _run_rule(_bound(r, chain), stream, pooled)
                 runs.append(chain.q_buf)
             if not np.array_equal(runs[0], runs[1]):
                 raise CheckError(f"seed {seed}: two clones fed the same stream wrote different Q values")
@@ -210,18 +238,47 @@ def check_update_episode_reset(rule, settings: CheckSettings) -> None:
             continue
         cut = starts[-1]
         for pooled in (True, False):
-            chain, ran = settings.chain(seed), _copy(rule)
-            _run_rule(ran, chain, stream[:cut], pooled)
-            twin, fresh = copy.deepcopy(chain), _copy(rule)
-            _run_rule(ran, chain, stream[cut:], pooled)
-            _run_rule(fresh, twin, stream[cut:], pooled)
+            chain = settings.chain(seed)
+            ran = _bound(_copy(rule), chain)
+            _run_rule(ran, stream[:cut], pooled)
+            twin = copy.deepcopy(chain)
+            _run_rule(ran, stream[cut:], pooled)
+            _run_rule(_bound(_copy(rule), twin), stream[cut:], pooled)
             if not np.array_equal(chain.q_buf, twin.q_buf):
                 raise CheckError(f"seed {seed}: after end_episode the rule learnt the next episode differently "
                                  "from a fresh clone (per-episode state survived end_episode)")
 
 
+def _same(a, b) -> bool:
+    """Equal values: arrays element-wise, lists, tuples and dicts item by item."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and np.array_equal(a, b)
+    if type(a) in (list, tuple) and type(b) is type(a):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if type(a) is dict and type(b) is dict:
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    try:
+        return bool(a == b)
+    except Exception:  # a value without a plain equality: compared by identity
+        return a is b
+
+
+def check_update_keeps_parameters_only(rule, settings: CheckSettings) -> None:
+    """Learning leaves the rule's attributes as they were: a rule is its parameters, its running state is its bound state's."""
+    for seed, stream in _streams(settings):
+        used = _copy(rule)
+        before = copy.deepcopy(getattr(used, "__dict__", {}))
+        _run_rule(_bound(used, settings.chain(seed)), stream, pooled=True)
+        after = getattr(used, "__dict__", {})
+        changed = sorted(set(before) ^ set(after)) or [k for k in before if not _same(before[k], after[k])]
+        if changed:
+            raise CheckError(f"seed {seed}: learning changed the rule's own attributes {', '.join(changed)}; keep "
+                             "running state in the state bind(chain) returns (see ibrl.core.protocols.Bindable)")
+
+
 UPDATE_CHECKS: tuple[Callable[[Any, CheckSettings], None], ...] = (
     check_update_protocol, check_update_writes_q_only, check_update_determinism, check_update_episode_reset,
+    check_update_keeps_parameters_only,
 )
 
 

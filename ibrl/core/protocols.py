@@ -532,18 +532,26 @@ class Validating(Protocol):
 
 @runtime_checkable
 class Bindable(Protocol):
-    """A metric whose running state on a chain is a separate object (every :class:`ibrl.metrics.HistoryMetric`).
+    """A part whose running state on a chain is a separate object: the part is its parameters, ``bind(chain)`` its state.
 
-    ``bind(chain)`` returns that state, registered with the chain, which
-    calls its ``push()`` right after every append; the state answers
-    ``sparse_scores()`` and ``scores()`` (no arguments: the chain's newest
-    instance), as :meth:`Metric.sparse_scores` and :meth:`Metric.scores`
-    do.  :class:`ibrl.agents.InstanceAgent` binds its metric once, when it is
-    built; a metric without ``bind`` is asked with the chain instead.
+    A metric (every :class:`ibrl.metrics.HistoryMetric`): ``bind(chain)``
+    returns its state, registered with the chain, which calls its ``push()``
+    right after every append; the state answers ``sparse_scores()`` and
+    ``scores()`` (no arguments: the chain's newest instance), as
+    :meth:`Metric.sparse_scores` and :meth:`Metric.scores` do.
+
+    An update rule that remembers the running episode (replay, traces,
+    pending returns: :class:`ibrl.agents.updates_chain.EpisodicUpdate`):
+    ``bind(chain)`` returns its memory on that chain, a :class:`BoundUpdate`.
+
+    :class:`ibrl.agents.InstanceAgent` binds its metric and its update rule
+    once, when it is built, owns the states and saves them with its
+    checkpoints; a part without ``bind`` is asked with the chain instead
+    (:class:`MetricOnChain`, :class:`UpdateOnChain`).
     """
 
     def bind(self, chain: InstanceChain) -> Any:
-        """The metric's running state on ``chain``, kept current by the chain from now on."""
+        """The part's running state on ``chain``."""
         ...
 
 
@@ -567,6 +575,44 @@ class MetricOnChain:
 
     def scores(self) -> np.ndarray:
         return self.metric.scores(self.chain)
+
+
+@runtime_checkable
+class BoundUpdate(Protocol):
+    """An update rule bound to one chain: the :class:`UpdateRule` calls without the chain.
+
+    What :func:`bind_update` returns, and what :class:`ibrl.agents.InstanceAgent`
+    calls on its step path: ``update(previous, action, reward, q_now,
+    terminal)`` and ``end_episode()``, with the meaning of
+    :meth:`UpdateRule.update` and :meth:`UpdateRule.end_episode` on the
+    bound chain.
+    """
+
+    def update(self, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
+        """:meth:`UpdateRule.update` on the bound chain."""
+        ...
+
+    def end_episode(self) -> None:
+        """:meth:`UpdateRule.end_episode` on the bound chain."""
+        ...
+
+
+def bind_update(rule: Any, chain: InstanceChain) -> BoundUpdate:
+    """``rule.bind(chain)`` for a :class:`Bindable` rule, else an :class:`UpdateOnChain` that calls the rule with the chain."""
+    return rule.bind(chain) if isinstance(rule, Bindable) else UpdateOnChain(rule, chain)
+
+
+class UpdateOnChain:
+    """The bound form of an update rule without running state (:class:`UpdateRule` only): it calls the rule with the chain."""
+
+    def __init__(self, rule: Any, chain: InstanceChain):
+        self.rule, self.chain = rule, chain
+
+    def update(self, previous: Neighbourhood, action: int, reward: float, q_now: np.ndarray, terminal: bool) -> None:
+        self.rule.update(self.chain, previous, action, reward, q_now, terminal)
+
+    def end_episode(self) -> None:
+        self.rule.end_episode(self.chain)
 
 
 @runtime_checkable

@@ -76,6 +76,7 @@ CORE_CLASSES: tuple[str, ...] = (
     "ibrl.core.protocols:Neighbourhood",
     "ibrl.core.protocols:PolicyContext",
     "ibrl.core.protocols:MetricOnChain",
+    "ibrl.core.protocols:UpdateOnChain",
     "ibrl.core.arbiter:Arbiter",
     "ibrl.core.arbiter:Decision",
 )
