@@ -376,3 +376,42 @@ def test_validation_runs_once_after_the_outermost_init_and_keeps_the_signature()
     assert list(inspect.signature(Scaled).parameters) == ["scale", "match_reward"]
     assert list(inspect.signature(WNNMMetric).parameters)[:2] == ["global_features", "base_weight"]
     assert Scaled(scale=3.0).get_params() == {"scale": 3.0, "match_reward": True}
+
+
+def test_one_off_reads_leave_no_state_on_the_chain_and_a_kept_metric_reads_incrementally():
+    import copy
+
+    import gymnasium as gym
+
+    from ibrl.agents import make_agent
+
+    rng = np.random.default_rng(3)
+    stream = random_stream(rng, 120, 3, 2, 3, episode_every=30)
+    chain = InstanceChain(3, 2, capacity=50, feature_dtype=np.int64)
+    for item in stream[:60]:
+        feed(chain, item)
+    for _ in range(20):  # throw-away metrics: each read replays, none stays registered to be pushed
+        assert NSMMetric().scores(chain).shape == (len(chain) - 1,)
+    assert chain.bound_states == []
+    kept, twin = NSMMetric(match_reward=False), InstanceChain(3, 2, feature_dtype=np.int64)  # the unbounded twin
+    reference = NSMMetric(match_reward=False)
+    for item in stream[:60]:
+        feed(twin, item)
+    kept.scores(chain)
+    state = chain.bound_states[0]
+    assert len(chain.bound_states) == 1 and state.metric is not kept and vars(kept) == kept.get_params()
+    for item in stream[60:]:  # read after every append: the same state, pushed, and exact under eviction
+        feed(chain, item)
+        feed(twin, item)
+        np.testing.assert_array_equal(kept.scores(chain), reference.scores(twin)[chain.start:])
+        assert chain.bound_states == [state]
+    assert copy.deepcopy(chain).bound_states == []  # a cache: not copied (nor saved) with the chain
+    del kept
+    assert chain.bound_states == []  # released with its metric
+    space = gym.spaces.MultiDiscrete([3, 2])
+    agent = make_agent("nsm", space, gym.spaces.Discrete(2), seed=0)
+    agent.begin_episode(space.sample())
+    for _ in range(10):
+        agent.step(space.sample(), 1.0, False, False)
+    np.testing.assert_array_equal(agent.metric.scores(agent.chain), agent.metric_state.scores())
+    assert agent.chain.bound_states == [agent.metric_state]  # the agent's own state answered

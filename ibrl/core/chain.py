@@ -161,7 +161,8 @@ class InstanceChain:
         self.n_episodes = 0
         self._allocate(self._slots_for(0))
         #: States bound to this chain (a metric's :meth:`~ibrl.metrics.HistoryMetric.bind`): each one's
-        #: ``push()`` is called right after every append, so they never fall behind.  Saved and copied with the chain.
+        #: ``push()`` is called right after every append, so they never fall behind.  Saved and copied with the
+        #: chain, except those whose ``transient`` attribute is true (caches of one-off reads).
         self.bound_states: list = []
 
     def _allocate(self, size: int) -> None:
@@ -196,6 +197,8 @@ class InstanceChain:
         # Slots are written in order, so past min(end, physical_size) the buffers are zeros: a state
         # file (and a deepcopy) keeps the written slots only, and the same layout comes back.
         state = dict(self.__dict__)
+        # a transient bound state (a one-off read's cache) is rebuilt when asked for again, never saved
+        state["bound_states"] = [s for s in self.bound_states if not getattr(s, "transient", False)]
         used = min(self.end, self.physical_size)
         state["_physical_size"] = self.physical_size
         for name in COLUMNS.values():

@@ -43,9 +43,10 @@ read-only ``state.start_query()`` / ``state.query(...)`` (a
 :class:`HistoryQuery` reads the bound state as it is, frozen).  An agent
 owns its chain and its bound states, and its checkpoints store them.
 ``metric.scores(chain)`` and ``metric.sparse_scores(chain)`` are short for
-``metric.bound_to(chain).scores()``: this metric's state bound to
-``chain``, bound on the first call (replaying the chain) and pushed by the
-chain from then on.
+``metric.bound_to(chain).scores()``: the state :meth:`HistoryMetric.bind`
+bound to ``chain`` (an agent's: no work beyond the read), else a one-off
+state bound on the first call (replaying the chain), pushed by the chain
+while the metric object lives and released with it.
 
 What the base does
 ------------------
@@ -84,6 +85,7 @@ import abc
 import copy
 import functools
 import inspect
+import weakref
 
 import numpy as np
 
@@ -304,11 +306,23 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         return self.state_type(self, chain)
 
     def bound_to(self, chain, attach: bool = True) -> "HistoryState":
-        """This metric's state bound to ``chain``; if it has none, one bound now (``attach=False``: a throw-away one, not registered)."""
+        """This metric's state bound to ``chain``: the one :meth:`bind` made (an agent's), else a one-off state.
+
+        A one-off state runs on a private copy of this metric (the spec is
+        never written) and stays registered with the chain only while this
+        metric object lives, so reading the same metric after every append
+        is incremental, while a throw-away metric (``make_metric("nsm").scores(chain)``)
+        leaves no state behind for the chain to push.  It is transient:
+        not saved or copied with the chain.  ``attach=False``: a throw-away
+        state, never registered.
+        """
         for state in chain.bound_states:
-            if state.metric is self:
+            if state.metric is self or state.owner is not None and state.owner() is self:
                 return state
-        return self.state_type(self, chain, attach=attach)
+        state = self.state_type(copy.copy(self), chain, attach=attach)
+        if attach:
+            state.owner = weakref.ref(self, state._release)
+        return state
 
     # ------------------------------------------------------------ queries
     #: Instances of the rollout's episode a :class:`HistoryQuery` keeps (None: all; the fallback needs them).
@@ -406,6 +420,18 @@ class HistoryState:
     keeps per-chain attributes runs on).
     """
 
+    #: For a one-off state (:meth:`HistoryMetric.bound_to`): a weak reference to the metric it serves, which
+    #: runs on a private copy (``metric``); the state unbinds itself when that metric is gone.  None: bound by ``bind``.
+    owner = None
+
+    @property
+    def transient(self) -> bool:
+        """Whether the chain leaves this state out when it is saved or copied (a one-off state: a cache)."""
+        return self.owner is not None
+
+    def _release(self, _ref) -> None:
+        self.unbind()
+
     def __init__(self, metric: HistoryMetric, chain, attach: bool = True):
         self.metric = metric
         self.chain = chain
@@ -431,7 +457,8 @@ class HistoryState:
             self.push()
 
     def __getstate__(self) -> dict:
-        return {name: value for name, value in self.__dict__.items() if name not in ("_extra", "_advance", "_positive")}
+        return {name: value for name, value in self.__dict__.items()
+                if name not in ("_extra", "_advance", "_positive", "owner")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
