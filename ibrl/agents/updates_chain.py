@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.params import pop_private
 from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
 from ibrl.agents.updates import UpdateRuleBase, WNNMUpdate
@@ -139,7 +140,7 @@ class EpisodicUpdate(UpdateRuleBase):
         episode; otherwise the state starts empty, as the old rule would
         have cleared it at its next update.
         """
-        legacy = {name: self.__dict__.pop(name) for name in [n for n in self.__dict__ if n.startswith("_")]}
+        legacy = pop_private(self)
         state = self.bind(chain)
         if legacy.get("_episode_key") == (chain.uid, chain.n_episodes):
             for old, new in self._LEGACY_MEMORY.items():

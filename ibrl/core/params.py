@@ -54,3 +54,13 @@ def clone_param(value: Any) -> Any:
     if type(value) is dict:
         return {k: clone_param(v) for k, v in value.items()}
     return copy.deepcopy(value)
+
+
+def pop_private(obj: Any) -> dict[str, Any]:
+    """Remove and return ``obj``'s private (``_``-prefixed) instance attributes.
+
+    For a component loaded from a state file written when it kept running
+    state in such attributes: the caller moves them into the bound state
+    that holds them now, and the component keeps only its parameters.
+    """
+    return {name: obj.__dict__.pop(name) for name in [n for n in obj.__dict__ if n.startswith("_")]}

@@ -91,7 +91,7 @@ import numpy as np
 
 from ibrl.core.chain import twin_chain
 from ibrl.core.errors import ConfigError, MetricStateError
-from ibrl.core.params import Params
+from ibrl.core.params import Params, pop_private
 from ibrl.core.protocols import MemoryAccounting
 from ibrl.core.state_io import state_class
 
@@ -400,7 +400,7 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         state (:meth:`HistoryState.from_legacy`), and the spec keeps only
         its parameters.  Empty for a metric saved since.
         """
-        return {name: self.__dict__.pop(name) for name in [n for n in self.__dict__ if n.startswith("_")]}
+        return pop_private(self)
 
 
 HistoryMetric.__init__ = _validating(HistoryMetric.__init__)
@@ -477,14 +477,17 @@ class HistoryState:
         if chain.end == chain.start:
             return _EMPTY_IDS, _EMPTY_VALS
         if self.worker.include_current:
-            ids, vals = self.cur_ids, self.cur_vals
-        else:
-            ids, vals = self._shifted()
+            return self._positions(self.cur_ids, self.cur_vals)
+        return self._positions(*self._shifted())
+
+    def _positions(self, ids: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions, scores)`` from time ids and scores: zeros dropped (unless the metric says there are none)."""
         if not self._positive:
             nz = vals > 0
             if not nz.all():
                 ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        start = self.chain.start
+        return (ids - start if start else ids), vals
 
     def _shifted(self) -> tuple[np.ndarray, np.ndarray]:
         """``d'(i, t) = d_{t-1}(i-1)``, zero where ``i`` or ``t`` opens an episode."""
@@ -553,11 +556,7 @@ class HistoryState:
             ids, vals = ids[inside], vals[inside]
             keep = chain.actions_buf[chain.slot_of(ids)] != -1
             ids, vals = ids[keep], vals[keep]
-        if not self._positive:
-            nz = vals > 0
-            if not nz.all():
-                ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        return self._positions(ids, vals)
 
     def _query_scratch(self):
         """The scratch a query reads (the step path's; a subclass may keep another when the step path has none)."""
