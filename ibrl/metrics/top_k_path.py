@@ -268,13 +268,16 @@ class HardMatchState(HistoryState):
         action = int(chain.actions_buf[slot])
         if action == -1:
             top["episode_start"] = u
-        k_u = self.metric.key(chain, slot)
-        symbols = top["symbols"]
-        symbol = symbols.get(k_u)
-        if symbol is None:
-            symbol = symbols[k_u] = len(symbols)
         top["t"] = u
-        return symbol, (action if per_action else 0)
+        return self._symbol(top, slot), (action if per_action else 0)
+
+    def _symbol(self, top: dict, slot: int) -> int:
+        """The small int standing for the key of the instance in ``slot`` (a key not seen yet gets the next one)."""
+        key, symbols = self.metric.key(self.chain, slot), top["symbols"]
+        symbol = symbols.get(key)
+        if symbol is None:
+            symbol = symbols[key] = len(symbols)
+        return symbol
 
     def _top_k_catch_up(self, top: dict, per_action: bool, upto: int) -> None:
         """Add the instances since the index last took one in, up to time id ``upto``."""
@@ -332,12 +335,8 @@ class HardMatchState(HistoryState):
             index = top["index"] = self._new_top_k_index(per_action, top["request"][0])
             for v in range(top["next_base"], u + 1):
                 slot = chain.slot_of(v)
-                k_v = self.metric.key(chain, slot)
-                sym = top["symbols"].get(k_v)
-                if sym is None:
-                    sym = top["symbols"][k_v] = len(top["symbols"])
                 action = int(chain.actions_buf[slot])
-                index.add(sym, -1 if v == top["next_base"] else (action if per_action else 0))
+                index.add(self._symbol(top, slot), -1 if v == top["next_base"] else (action if per_action else 0))
             top.update(base=top["next_base"], carry=top["next_carry"], next_carry=np.zeros(chain.capacity, dtype=np.int64),
                        next_base=u + 1, rebuild_at=u + chain.capacity, boundary_state=index.last)
             return
@@ -393,13 +392,8 @@ def _neighbourhood(held: tuple, k: int, per_action: bool, n_actions: int) -> Nei
             flat_ids += ids[::-1]
             flat_scores += scores[::-1]
             bounds.append(len(flat_ids))
-        all_ids = np.array(flat_ids, dtype=np.int64)
-        all_scores = np.array(flat_scores, dtype=np.float64)
-        ids_out, scores_out = [], []
-        for lo, hi in zip(bounds, bounds[1:]):
-            ids_out.append(all_ids[lo:hi])
-            scores_out.append(all_scores[lo:hi])
-        return Neighbourhood(tuple(ids_out), tuple(scores_out), False)
+        return Neighbourhood.from_flat(np.array(flat_ids, dtype=np.int64), np.array(flat_scores, dtype=np.float64),
+                                       bounds, False, n_actions)
     ids, scores = held_ids[0], held_scores[0]
     if len(ids) > k:  # more than k candidates: the selector's top k, ascending (score, recency)
         ids, scores = ids[k - 1 :: -1], scores[k - 1 :: -1]
