@@ -308,8 +308,8 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
     def bound_to(self, chain, attach: bool = True) -> "HistoryState":
         """This metric's state bound to ``chain``: the one :meth:`bind` made (an agent's), else a one-off state.
 
-        A one-off state runs on a private copy of this metric (the spec is
-        never written) and stays registered with the chain only while this
+        A one-off state runs on a private copy of this metric as it is at
+        the first read (the spec is never written) and stays registered with the chain only while this
         metric object lives, so reading the same metric after every append
         is incremental, while a throw-away metric (``make_metric("nsm").scores(chain)``)
         leaves no state behind for the chain to push.  It is transient:
