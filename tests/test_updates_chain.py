@@ -421,3 +421,34 @@ def test_a_checkpoint_taken_mid_episode_goes_on_with_the_episode_memory(make_rul
     went_on, resumed, forgot = feed(agent, 30, seed=2), feed(loaded, 30, seed=2), feed(forgetful, 30, seed=2)
     assert went_on == resumed
     assert forgot[1] != went_on[1]  # the memory matters to what is learnt next, so the test can tell
+
+
+class _Bound:
+    def __init__(self, chain, with_end=True):
+        self.chain, self.calls = chain, 0
+        if with_end:
+            self.end_episode = lambda: None
+
+    def update(self, previous, action, reward, q_now, terminal):
+        self.calls += 1
+
+
+class BindOnlyRule:
+    """A plugin rule written in the bound form only: no update(chain, ...) of its own."""
+
+    def __init__(self, with_end=True):
+        self.with_end = with_end
+
+    def bind(self, chain):
+        return _Bound(chain, self.with_end)
+
+
+def test_a_rule_in_the_bound_form_only_is_accepted_and_its_state_is_checked():
+    env = CueCorridor()
+    base = make_agent("wnnm", env.observation_space, env.action_space, seed=0)
+    parts = (base.metric, base.selector, base.estimator)
+    agent = InstanceAgent(env.observation_space, env.action_space, *parts, BindOnlyRule(), base.policy, seed=0)
+    run_episodes(agent, env, 2)
+    assert agent.update_state.calls == 4  # two transitions per episode
+    with pytest.raises(ConfigError, match="update's bound state _Bound lacks end_episode of the BoundUpdate protocol"):
+        InstanceAgent(env.observation_space, env.action_space, *parts, BindOnlyRule(with_end=False), base.policy)

@@ -49,6 +49,8 @@ from ibrl.agents.updates_chain import EpisodicUpdate
 from ibrl.core.chain import InstanceChain
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import (
+    Bindable,
+    BoundUpdate,
     ChainChecking,
     Estimator,
     MemoryAccounting,
@@ -64,6 +66,7 @@ from ibrl.core.protocols import (
     bind_update,
     missing_methods,
 )
+from ibrl.metrics.base import HistoryMetric, HistoryState
 
 
 def _check_part(name: str, part: Any, protocol: type) -> None:
@@ -77,7 +80,6 @@ def _check_part(name: str, part: Any, protocol: type) -> None:
                           f"{protocol.__name__} protocol{hint}")
     if isinstance(part, Validating):
         part.validate()
-from ibrl.metrics.base import HistoryMetric, HistoryState
 
 
 class InstanceAgent(BaseAgent):
@@ -136,7 +138,7 @@ class InstanceAgent(BaseAgent):
         self.obs_scale = obs_scale
         self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup, obs_scale)
         for name, part, protocol in (("metric", metric, Metric), ("selector", selector, Selector),
-                                     ("estimator", estimator, Estimator), ("update", update, UpdateRule),
+                                     ("estimator", estimator, Estimator), ("update", update, Bindable if isinstance(update, Bindable) else UpdateRule),
                                      ("policy", policy, Policy)):
             _check_part(name, part, protocol)
         self.chain = InstanceChain(
@@ -152,6 +154,7 @@ class InstanceAgent(BaseAgent):
             metric.check_chain(self.chain)
         self.metric_state = bind_metric(metric, self.chain)
         self.update_state = bind_update(update, self.chain)
+        _check_part("update's bound state", self.update_state, BoundUpdate)  # a bindable rule's calls are its state's
         self.policy.seed(seed)
         _kernels.KERNELS.usable()  # compiles the per-step kernels in the background; numpy answers meanwhile
         self._neighbourhood = None
