@@ -43,9 +43,10 @@ read-only ``state.start_query()`` / ``state.query(...)`` (a
 :class:`HistoryQuery` reads the bound state as it is, frozen).  An agent
 owns its chain and its bound states, and its checkpoints store them.
 ``metric.scores(chain)`` and ``metric.sparse_scores(chain)`` are short for
-``metric.bound_to(chain).scores()``: this metric's state bound to
-``chain``, bound on the first call (replaying the chain) and pushed by the
-chain from then on.
+``metric.bound_to(chain).scores()``: the state :meth:`HistoryMetric.bind`
+bound to ``chain`` (an agent's: no work beyond the read), else a one-off
+state bound on the first call (replaying the chain), pushed by the chain
+while the metric object lives and released with it.
 
 What the base does
 ------------------
@@ -75,14 +76,16 @@ the whole history.
 from __future__ import annotations
 
 import abc
+import copy
 import functools
 import inspect
+import weakref
 
 import numpy as np
 
 from ibrl.core.chain import twin_chain
 from ibrl.core.errors import ConfigError, MetricStateError
-from ibrl.core.params import Params
+from ibrl.core.params import Params, pop_private
 from ibrl.core.protocols import MemoryAccounting
 from ibrl.core.state_io import state_class
 
@@ -294,11 +297,23 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         return self.state_type(self, chain)
 
     def bound_to(self, chain, attach: bool = True) -> "HistoryState":
-        """This metric's state bound to ``chain``; if it has none, one bound now (``attach=False``: a throw-away one, not registered)."""
+        """This metric's state bound to ``chain``: the one :meth:`bind` made (an agent's), else a one-off state.
+
+        A one-off state runs on a private copy of this metric as it is at
+        the first read (the spec is never written) and stays registered with the chain only while this
+        metric object lives, so reading the same metric after every append
+        is incremental, while a throw-away metric (``make_metric("nsm").scores(chain)``)
+        leaves no state behind for the chain to push.  It is transient:
+        not saved or copied with the chain.  ``attach=False``: a throw-away
+        state, never registered.
+        """
         for state in chain.bound_states:
-            if state.metric is self:
+            if state.metric is self or state.owner is not None and state.owner() is self:
                 return state
-        return self.state_type(self, chain, attach=attach)
+        state = self.state_type(copy.copy(self), chain, attach=attach)
+        if attach:
+            state.owner = weakref.ref(self, state._release)
+        return state
 
     # ------------------------------------------------------------ queries
     #: Instances of the rollout's episode a :class:`HistoryQuery` keeps (None: all; the fallback needs them).
@@ -376,7 +391,7 @@ class HistoryMetric(Params, metaclass=abc.ABCMeta):
         state (:meth:`HistoryState.from_legacy`), and the spec keeps only
         its parameters.  Empty for a metric saved since.
         """
-        return {name: self.__dict__.pop(name) for name in [n for n in self.__dict__ if n.startswith("_")]}
+        return pop_private(self)
 
 
 HistoryMetric.__init__ = _validating(HistoryMetric.__init__)
@@ -393,6 +408,18 @@ class HistoryState:
     ``cur_ids``/``cur_vals`` (``d_t``), ``prev_ids``/``prev_vals``
     (``d_{t-1}``) and ``scratch`` (what the metric's ``start_chain`` returned).
     """
+
+    #: For a one-off state (:meth:`HistoryMetric.bound_to`): a weak reference to the metric it serves, which
+    #: runs on a private copy (``metric``); the state unbinds itself when that metric is gone.  None: bound by ``bind``.
+    owner = None
+
+    @property
+    def transient(self) -> bool:
+        """Whether the chain leaves this state out when it is saved or copied (a one-off state: a cache)."""
+        return self.owner is not None
+
+    def _release(self, _ref) -> None:
+        self.unbind()
 
     def __init__(self, metric: HistoryMetric, chain, attach: bool = True):
         self.metric = metric
@@ -418,7 +445,8 @@ class HistoryState:
             self.push()
 
     def __getstate__(self) -> dict:
-        return {name: value for name, value in self.__dict__.items() if name not in ("_extra", "_advance", "_positive")}
+        return {name: value for name, value in self.__dict__.items()
+                if name not in ("_extra", "_advance", "_positive", "owner")}
 
     def __setstate__(self, state: dict) -> None:
         worker = state.pop("worker", None)
@@ -440,14 +468,17 @@ class HistoryState:
         if chain.end == chain.start:
             return _EMPTY_IDS, _EMPTY_VALS
         if self.metric.include_current:
-            ids, vals = self.cur_ids, self.cur_vals
-        else:
-            ids, vals = self._shifted()
+            return self._positions(self.cur_ids, self.cur_vals)
+        return self._positions(*self._shifted())
+
+    def _positions(self, ids: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions, scores)`` from time ids and scores: zeros dropped (unless the metric says there are none)."""
         if not self._positive:
             nz = vals > 0
             if not nz.all():
                 ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        start = self.chain.start
+        return (ids - start if start else ids), vals
 
     def _shifted(self) -> tuple[np.ndarray, np.ndarray]:
         """``d'(i, t) = d_{t-1}(i-1)``, zero where ``i`` or ``t`` opens an episode."""
@@ -515,11 +546,7 @@ class HistoryState:
             ids, vals = ids[inside], vals[inside]
             keep = chain.actions_buf[chain.slot_of(ids)] != -1
             ids, vals = ids[keep], vals[keep]
-        if not self._positive:
-            nz = vals > 0
-            if not nz.all():
-                ids, vals = ids[nz], vals[nz]
-        return (ids - chain.start if chain.start else ids), vals
+        return self._positions(ids, vals)
 
     def _query_scratch(self):
         """The scratch a query reads (the step path's; a subclass may keep another when the step path has none)."""
