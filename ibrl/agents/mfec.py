@@ -36,13 +36,23 @@ entries written since: exact.
 Windows (``window = k > 1``): the embedding is the point of the last ``k``
 instances of the episode (observations, their changes, the actions that
 led into them; :class:`ibrl.metrics.window_embedding.WindowEmbedding`),
-in the units of a running robust scale learned on the windows (warm-up of
-``scale_warmup`` windows, then frozen), projected when wider than
-``projection_above``.  An episode's keys are mapped when its returns are
-written, so only the episodes that end during the warm-up are stored in
-warm-up units.  This is what makes a partially observable task whose
-state a short history recovers (POPGym's PositionOnlyCartPole) look
-Markov to the tables.
+in the units of a running robust scale learned on the windows, projected
+when wider than ``projection_above``.  An episode's keys are mapped when its
+returns are written.  The scale (:class:`ibrl.core.running_scale.RunningScale`)
+is learned over a warm-up of ``scale_warmup`` windows and then, by default
+(``scale_refresh="doubling"``), recomputed at ``2, 4, 8, ...`` times the
+warm-up from a sample of the whole stream; the tables keep every row's raw
+window beside its key, and at the end of the warm-up and at each refresh
+every key is mapped again in the new units (the trees are rebuilt).  Why:
+the warm-up windows come from the first, short episodes of near-random
+play, where the cart barely moves, so their scale weighs the cart position
+about 16 times (and its change about 2.5 times) what the later, balancing
+episodes' spread gives it (POPGym PositionOnlyCartPoleEasy, seed 101); the
+neighbours then match the cart and not the pole.  ``"frozen"`` (how windowed
+MFEC ran before) keeps the warm-up's units for good and stores the rows of
+the episodes that end during the warm-up in warm-up units.  Windows make a
+partially observable task whose state a short history recovers (POPGym's
+PositionOnlyCartPole) look Markov to the tables.
 """
 
 from __future__ import annotations
@@ -69,7 +79,10 @@ TRUNCATIONS = ("bootstrap", "terminal")
 class ECTable:
     """One action's episodic table: at most ``capacity`` (embedding, value) rows, LRU eviction, exact kNN.
 
-    Rows ``[0, size)`` are live.  Trees index blocks of the rows
+    Rows ``[0, size)`` are live; with ``raw_dim > 0`` each row also keeps a
+    raw vector (``raw``, ``(size, raw_dim)``: what the key was mapped from),
+    so that :meth:`rekey` can map every key again when the units change.
+    Trees index blocks of the rows
     (:class:`~ibrl.metrics.neighbour_index.TreeBlocks`: built as rows are
     appended, merged geometrically); rows overwritten since their block was
     built are *dirty*: the trees skip them, and they are scanned by brute
@@ -79,10 +92,17 @@ class ECTable:
     ``__getstate__`` drops them and they are rebuilt when next needed.
     """
 
-    def __init__(self, dim: int, capacity: int, backend: str = "auto", tail: int = 256, growth: float = 4.0):
+    #: a table loaded from a state file written before raw rows existed keeps none
+    raw_dim = 0
+    raw = None
+
+    def __init__(self, dim: int, capacity: int, backend: str = "auto", tail: int = 256, growth: float = 4.0,
+                 raw_dim: int = 0):
         self.dim, self.capacity, self.backend = dim, capacity, backend
         self.tail, self.growth = tail, growth
+        self.raw_dim = int(raw_dim)
         self.keys = np.zeros((min(capacity, 1024), dim))
+        self.raw = np.zeros((self.keys.shape[0], self.raw_dim)) if self.raw_dim else None
         self.values = np.zeros(self.keys.shape[0])
         self.last_used = np.zeros(self.keys.shape[0], dtype=np.int64)
         self.size = 0
@@ -191,11 +211,17 @@ class ECTable:
             self._dirty_rows[self._n_dirty] = row
             self._n_dirty += 1
 
-    def write(self, key: np.ndarray, value: float, clock: int) -> None:
-        """``max`` into an exact hit, else insert (evicting the least recently used row when full)."""
-        raw = key.tobytes()
+    def write(self, key: np.ndarray, value: float, clock: int, raw: np.ndarray | None = None) -> None:
+        """``max`` into an exact hit, else insert (evicting the least recently used row when full).
+
+        ``raw`` (``(raw_dim,)``, required when ``raw_dim > 0``) is stored with
+        an inserted row; an exact hit keeps its own (the same key).
+        """
+        if self.raw_dim and raw is None:
+            raise ConfigError(f"mfec table: a table with raw rows (raw_dim {self.raw_dim}) needs the raw vector of each write")
+        raw_bytes = key.tobytes()
         hits = self._hits()
-        row = hits.get(raw)
+        row = hits.get(raw_bytes)
         if row is not None:
             if value > self.values[row]:
                 self.values[row] = value
@@ -207,6 +233,8 @@ class ECTable:
                 self.keys = np.concatenate([self.keys, np.zeros((grow, self.dim))])
                 self.values = np.concatenate([self.values, np.zeros(grow)])
                 self.last_used = np.concatenate([self.last_used, np.zeros(grow, dtype=np.int64)])
+                if self.raw_dim:
+                    self.raw = np.concatenate([self.raw, np.zeros((grow, self.raw_dim))])
                 self._dirty = np.concatenate([self._dirty, np.zeros(grow, dtype=bool)])
                 self._dirty_rows = np.concatenate([self._dirty_rows, np.zeros(grow, dtype=np.int64)])
             row = self.size
@@ -216,12 +244,29 @@ class ECTable:
             del hits[self.keys[row].tobytes()]
             self._mark(row)
         self.keys[row] = key
+        if self.raw_dim:
+            self.raw[row] = raw
         self.values[row] = value
         self.last_used[row] = clock
-        hits[raw] = row
+        hits[raw_bytes] = row
+
+    def rekey(self, keys: np.ndarray) -> None:
+        """Replace the live rows' keys by ``keys`` (``(size, dim)``; values and use clocks kept), dropping the trees.
+
+        For a change of units: the caller maps :attr:`raw` anew.  The trees and
+        the exact-hit dictionary are rebuilt when next needed (were two keys
+        to coincide in the new units, a hit finds one of them).
+        """
+        keys = np.asarray(keys, dtype=np.float64)
+        if keys.shape != (self.size, self.dim):
+            raise ConfigError(f"mfec table: rekey needs ({self.size}, {self.dim}) keys, got shape {keys.shape}")
+        self.keys[: self.size] = keys
+        self._blocks.clear()
+        self._clean(0)
+        self._rows = None
 
     def nbytes(self) -> int:
-        return (self.keys.nbytes + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
+        return (self.keys.nbytes + (0 if self.raw is None else self.raw.nbytes) + self.values.nbytes + self.last_used.nbytes + self._dirty.nbytes
                 + self._dirty_rows.nbytes + self._blocks.nbytes())
 
 
@@ -259,6 +304,10 @@ class MFECAgent(BaseAgent):
         squared distance), the one-hot actions' weight, changes instead of
         lagged observations, and the running scale's warm-up (windows
         only; see :class:`ibrl.metrics.window_embedding.WindowEmbedding`).
+    scale_refresh:
+        The windows' running scale after its warm-up: ``"doubling"``
+        (recomputed at 2, 4, 8, ... times the warm-up, every stored key mapped
+        again; see the module docstring) or ``"frozen"`` (windows only).
     truncation:
         How an episode cut by a time limit writes its returns: ``"bootstrap"``
         (from the cut state's value, see the module docstring) or
@@ -274,12 +323,15 @@ class MFECAgent(BaseAgent):
 
     #: an agent loaded from a state file written before ``truncation`` existed goes on with the rule it ran
     truncation = "terminal"
+    #: likewise for ``scale_refresh``: windowed MFEC froze its scale after the warm-up
+    scale_refresh = "frozen"
 
     def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
                  obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,
                  window: int = 1, window_decay: float = 1.0, action_weight: float = 0.5, differences: bool = True,
-                 scale_warmup: int = 500, truncation: str = "bootstrap", seed: int | None = None):
+                 scale_warmup: int = 500, scale_refresh: str = "doubling", truncation: str = "bootstrap",
+                 seed: int | None = None):
         self.observation_space = observation_space
         self.action_space = action_space
         self.k = k
@@ -295,12 +347,13 @@ class MFECAgent(BaseAgent):
         self.action_weight = action_weight
         self.differences = differences
         self.scale_warmup = scale_warmup
+        self.scale_refresh = scale_refresh
         self.truncation = truncation
         self.seed = seed
         if truncation not in TRUNCATIONS:
             raise ConfigError(f"mfec: truncation must be one of {', '.join(map(repr, TRUNCATIONS))}, got {truncation!r}")
-        check_window_params("mfec", window, window_decay, action_weight, 0.0, "running", scale_warmup, "frozen",
-                            projection_above, projection_dim)
+        check_window_params("mfec", window, window_decay, action_weight, 0.0, "running", scale_warmup,
+                            scale_refresh, projection_above, projection_dim)
         if not isinstance(differences, (bool, np.bool_)):
             raise ConfigError(f"mfec: differences must be true or false, got {differences!r}")
         for name in ("k", "capacity", "projection_above", "projection_dim"):
@@ -319,7 +372,7 @@ class MFECAgent(BaseAgent):
         self._window = None
         if window > 1:
             self._window = WindowEmbedding(n, self.n_actions, int(window), window_decay, bool(differences),
-                                           action_weight, 0.0, "running", int(scale_warmup), "frozen",
+                                           action_weight, 0.0, "running", int(scale_warmup), scale_refresh,
                                            projection_above, projection_dim,
                                            0 if seed is None else seed + 7_919)
             dim = self._window.dim
@@ -329,7 +382,9 @@ class MFECAgent(BaseAgent):
                 self._projection = rng.normal(0.0, 1.0 / math.sqrt(projection_dim), size=(n, projection_dim))
             dim = projection_dim if self._projection is not None else n
         self._recent: list[tuple[np.ndarray, int, float]] = []  # the episode's last instances, newest first
-        self.tables = [ECTable(dim, int(capacity)) for _ in range(self.n_actions)]
+        # a refreshed scale maps every stored key again: the tables keep the raw windows
+        raw_dim = self._window.width if self._window is not None and scale_refresh == "doubling" else 0
+        self.tables = [ECTable(dim, int(capacity), raw_dim=raw_dim) for _ in range(self.n_actions)]
         self._clock = 0
         self._episode: list[tuple[np.ndarray, int]] = []
         self._rewards: list[float] = []
@@ -364,9 +419,15 @@ class MFECAgent(BaseAgent):
         del recent[self._window.window:]
         raw = self._window.raw(np.stack([r[0] for r in recent]), np.array([r[1] for r in recent]),
                                np.array([r[2] for r in recent]))
-        if learn:
-            self._window.observe(raw)
+        if learn and self._window.observe(raw) and self._window.settled and self._rekeys():
+            for table in self.tables:  # new units (the warm-up's end or a refresh): map every stored key again
+                if table.size:
+                    table.rekey(self._window.points(table.raw[: table.size]))
         return self._window.points(raw), recent, raw
+
+    def _rekeys(self) -> bool:
+        """Whether the tables follow the window scale's changes (they keep raw windows: ``scale_refresh="doubling"``)."""
+        return bool(self.tables and self.tables[0].raw_dim)
 
     def values_of(self, key: np.ndarray, mark: bool = True) -> np.ndarray:
         """``Q_EC(key, a)`` for every action (float64 ``(n_actions,)``); marks the rows read as used (``mark=False``: a rollout's read)."""
@@ -458,13 +519,16 @@ class MFECAgent(BaseAgent):
     def _write_episode(self, bootstrap: float = 0.0) -> None:
         """Write the episode's returns, the last one ``reward + gamma * bootstrap`` (0: the episode ended)."""
         ret = float(bootstrap)
-        keys = [key for key, _ in self._episode]
+        raws = [key for key, _ in self._episode]
+        keys = raws
         if self._window is not None and keys:  # raw windows, mapped in the current units
-            keys = list(self._window.points(np.stack(keys)))
-        for key, (_, action), reward in zip(reversed(keys), reversed(self._episode), reversed(self._rewards)):
+            keys = list(self._window.points(np.stack(raws)))
+        keep_raw = self._rekeys()
+        for key, raw, (_, action), reward in zip(reversed(keys), reversed(raws), reversed(self._episode),
+                                                 reversed(self._rewards)):
             ret = reward + self.gamma * ret
             self._clock += 1
-            self.tables[action].write(key, ret, self._clock)
+            self.tables[action].write(key, ret, self._clock, raw if keep_raw else None)
 
     def learn_from_suppressed(self, action: int, reward: float) -> None:
         """A reflex vetoed ``action`` in the previous state: write ``reward`` as its return there (by max, as any return)."""
@@ -473,7 +537,8 @@ class MFECAgent(BaseAgent):
         if self.learning and self._episode:
             self._clock += 1
             key = self._episode[-1][0]
-            self.tables[action].write(key if self._window is None else self._window.points(key), reward, self._clock)
+            self.tables[action].write(key if self._window is None else self._window.points(key), reward, self._clock,
+                                      key if self._rekeys() else None)
 
     def nbytes(self) -> int:
         """Bytes of the tables' arrays."""
