@@ -62,17 +62,25 @@ PRESETS: dict[str, Preset] = {
                   estimator="uniform_mean"),
     "wnnm": Preset("Ribeiro & Hemerly (1999): weighted match, global pool of K = 8, weighted mean, eq. 2 update.",
                    metric="wnnm", update="wnnm", selector_params={"k": 8, "pool": "global"}),
-    # Box features in robust standard deviations (obs_scale: a running robust scale, frozen after its
-    # warm-up; ignored on discrete spaces), so the rbf bandwidth means the same on every env.
+    # The rbf kernel (one instance, the action that led into it matched exactly, reach 1.5 bandwidths
+    # shrinking as t^-1/4) on features in the units of a running robust scale that follows the stream:
+    # metric window_rbf with a window of one instance, its scale recomputed at 2, 4, 8, ... times its
+    # 500-row warm-up and every stored point mapped again (scale_refresh "doubling").  A scale frozen
+    # after the warm-up (obs_scale "robust", this preset before) is learned on the first, short
+    # episodes of near-random play and weighs what later episodes spread over (CartPole's cart
+    # position) far above the rest: on CartPole-v1 seeds 100-104 the refreshed units gave 315.9
+    # against 178.0 frozen (docs/results/continuous).
     # Episodic control on the chain: each instance's value is the Monte-Carlo return that followed it
     # (update "mc", gamma 0.99), read through per-action pools of K = 21 (the neighbours that took
     # the action); an action without a neighbour within reach is valued optimistically (fallback 100
-    # = 1 / (1 - gamma) for rewards <= 1), so new regions get tried.  Chosen on CartPole-v1 seeds
-    # 100-101 (docs/results/continuous).
-    "kernel": Preset("A kernel agent: compact RBF kernel on robustly scaled features, per-action pools of K = 21, "
-                     "weighted mean with an optimistic fallback, Monte-Carlo returns along the chain.",
-                     metric="rbf", update="mc", selector_params={"k": 21, "pool": "per_action"},
-                     estimator_params={"fallback": 100.0}, agent={"obs_scale": "robust"}),
+    # = 1 / (1 - gamma) for rewards <= 1), so new regions get tried.  K, the bandwidth and the update
+    # were chosen on CartPole-v1 seeds 100-101, the units on seeds 100-109 (docs/results/continuous).
+    "kernel": Preset("A kernel agent: compact RBF kernel on features in a refreshed running robust scale, "
+                     "per-action pools of K = 21, weighted mean with an optimistic fallback, Monte-Carlo returns "
+                     "along the chain.",
+                     metric="window_rbf", update="mc", selector_params={"k": 21, "pool": "per_action"},
+                     estimator_params={"fallback": 100.0},
+                     metric_params={"window": 1, "bandwidth": 0.5, "shrink": 0.25, "scale_refresh": "doubling"}),
     # The same with a window of the last instances as one point (metric window_rbf, running units of
     # its own), for observations that hide part of the state.
     "window_kernel": Preset("The kernel agent over windows: a compact Gaussian kernel on the last `window` instances "
