@@ -127,3 +127,48 @@ def test_an_agent_saved_before_the_refresh_option_goes_on_frozen():
     _play(old, 300, seed=1)  # it goes on writing keys without raw windows
     assert all(t.raw is None and t.raw_dim == 0 for t in old.tables)
     assert make_agent("mfec", agent.observation_space, agent.action_space, window=2).scale_refresh == "doubling"
+
+
+def _positions_only_cartpole():
+    """CartPole-v1 cut at 200 steps, the velocities hidden (POPGym's PositionOnlyCartPoleEasy without popgym)."""
+
+    class PositionsOnly(gymnasium.ObservationWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            low, high = env.observation_space.low[[0, 2]], env.observation_space.high[[0, 2]]
+            self.observation_space = spaces.Box(low, high, dtype=np.float32)
+
+        def observation(self, obs):
+            return obs[[0, 2]]
+
+    return PositionsOnly(gymnasium.make("CartPole-v1", max_episode_steps=200))
+
+
+@pytest.mark.slow
+def test_refreshed_units_learn_positions_only_cartpole_better_than_frozen_ones():
+    import ibrl
+
+    returns = {}
+    for refresh in ("doubling", "frozen"):
+        env = _positions_only_cartpole()
+        agent = make_agent("mfec", env.observation_space, env.action_space, seed=0, window=2, scale_refresh=refresh)
+        result = ibrl.train(agent, env, 15_000, eval_env=_positions_only_cartpole(), seed=0, eval_episodes=5)
+        returns[refresh] = result.metrics["eval_return_mean"]
+    # measured on seed 0 (15k steps, 5 greedy episodes of at most 200): doubling 195.6, frozen 149.0;
+    # the margin asked, 25, is about half the 46.6 measured
+    assert returns["doubling"] >= returns["frozen"] + 25, returns
+
+
+@pytest.mark.slow
+def test_the_kernel_preset_learns_cartpole_in_refreshed_units():
+    import ibrl
+
+    env = gymnasium.make("CartPole-v1")
+    agent = make_agent("kernel", env.observation_space, env.action_space, seed=0)
+    assert type(agent.metric).__name__ == "WindowRBFMetric" and agent.metric.window == 1
+    assert agent.metric.scale_refresh == "doubling"
+    result = ibrl.train(agent, env, 8_000, eval_env=gymnasium.make("CartPole-v1"), seed=0, eval_episodes=5)
+    # measured on seed 0 (8k steps, 5 greedy episodes): 180.8; with metric={"scale_refresh": "frozen"} 113.2
+    # (on seed 1 both learn: 208.6 and 220.6; the refresh's gain is in the mean over seeds, see
+    # docs/results/continuous/README.md); random play is about 22
+    assert result.metrics["eval_return_mean"] > 145.0
