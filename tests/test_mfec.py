@@ -199,3 +199,43 @@ def test_an_agent_saved_before_the_truncation_option_goes_on_with_the_rule_it_ra
     old.step(np.array([10.0]), 1.0, False, True, executed_action=0)  # a cut: the old rule wrote the reward alone
     assert old.tables[0].values[old.tables[0].lookup(np.array([0.0]))] == 1.0
     assert agent.truncation == "bootstrap"
+
+
+def test_held_exploration_plays_runs_of_random_actions_and_is_plain_epsilon_greedy_at_one():
+    box = spaces.Box(-10.0, 10.0, shape=(1,), dtype=np.float64)
+    rng = np.random.default_rng(0)
+    obs = [np.array([v]) for v in rng.normal(size=400)]
+
+    def actions(**params):
+        agent = MFECAgent(box, spaces.Discrete(3), obs_scale=None, seed=5, **params)
+        agent.tables[0].write(np.array([0.0]), 5.0, 1)  # action 0 is the greedy choice everywhere
+        for a in (1, 2):
+            agent.tables[a].write(np.array([0.0]), 1.0, 1)
+        agent.learning = False
+        played = [agent.begin_episode(obs[0])]
+        played += [agent.step(o, 0.0, False, False) for o in obs[1:]]
+        return played
+
+    def reference(epsilon, hold, seed=5):  # the definition, drawn from the same generator as the agent's policy
+        gen, played, left, action = np.random.default_rng(seed), [], 0, 0
+        for _ in obs:
+            if left > 0:
+                left -= 1
+            elif gen.random() < epsilon:
+                action, left = int(gen.integers(3)), int(gen.integers(1, 2 * hold)) - 1
+            else:
+                action = 0
+            played.append(action)
+        return played
+
+    held = actions(epsilon=1.0, explore_hold=3)
+    assert held == reference(1.0, 3) and set(held) == {0, 1, 2}
+    assert actions(epsilon=0.2, explore_hold=4) == reference(0.2, 4)
+    assert actions(epsilon=0.0, explore_hold=3) == [0] * len(obs)  # no exploration: greedy
+    # explore_hold=1 is the policy's own epsilon-greedy, draw for draw
+    assert actions(epsilon=0.3) == actions(epsilon=0.3, explore_hold=1)
+    with pytest.raises(ConfigError, match="explore_hold"):
+        MFECAgent(box, spaces.Discrete(3), explore_hold=0)
+    old = MFECAgent(box, spaces.Discrete(3), seed=0)
+    del old.__dict__["explore_hold"]  # a state file written before the option
+    assert old.explore_hold == 1

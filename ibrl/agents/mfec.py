@@ -308,6 +308,21 @@ class MFECAgent(BaseAgent):
         The windows' running scale after its warm-up: ``"doubling"``
         (recomputed at 2, 4, 8, ... times the warm-up, every stored key mapped
         again; see the module docstring) or ``"frozen"`` (windows only).
+    explore_hold:
+        Mean length of an exploratory action's hold (int >= 1; 1: plain
+        epsilon-greedy).  Above 1, a training step that is not already
+        holding explores with probability ``epsilon`` by drawing a random
+        action and a duration uniform in ``1 .. 2 explore_hold - 1``, and
+        plays that action for that many steps (temporally extended
+        epsilon-greedy, Dabney et al. 2021); the other steps are greedy.
+        Where a task pays for pumping energy (Acrobot-v1), a held random
+        action reaches the goal far more often than a per-step one: uniform
+        random play with holds of mean 4 reached it in 30 of 60 episodes,
+        per-step random play in 3 of 60.  With MFEC's defaults it did not
+        help there (holds of mean 4, Acrobot-v1 seeds 100-104, 20k steps:
+        greedy return -260.0 against -191.6 per step;
+        docs/results/continuous/README.md).  Training only: evaluations are
+        greedy, and a non-greedy rollout explores per step.
     truncation:
         How an episode cut by a time limit writes its returns: ``"bootstrap"``
         (from the cut state's value, see the module docstring) or
@@ -325,13 +340,16 @@ class MFECAgent(BaseAgent):
     truncation = "terminal"
     #: likewise for ``scale_refresh``: windowed MFEC froze its scale after the warm-up
     scale_refresh = "frozen"
+    #: and for ``explore_hold``: per-step epsilon-greedy
+    explore_hold = 1
+    _hold_action, _hold_left = 0, 0
 
     def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
                  obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,
                  window: int = 1, window_decay: float = 1.0, action_weight: float = 0.5, differences: bool = True,
-                 scale_warmup: int = 500, scale_refresh: str = "doubling", truncation: str = "bootstrap",
-                 seed: int | None = None):
+                 scale_warmup: int = 500, scale_refresh: str = "doubling", explore_hold: int = 1,
+                 truncation: str = "bootstrap", seed: int | None = None):
         self.observation_space = observation_space
         self.action_space = action_space
         self.k = k
@@ -348,6 +366,7 @@ class MFECAgent(BaseAgent):
         self.differences = differences
         self.scale_warmup = scale_warmup
         self.scale_refresh = scale_refresh
+        self.explore_hold = explore_hold
         self.truncation = truncation
         self.seed = seed
         if truncation not in TRUNCATIONS:
@@ -356,7 +375,7 @@ class MFECAgent(BaseAgent):
                             scale_refresh, projection_above, projection_dim)
         if not isinstance(differences, (bool, np.bool_)):
             raise ConfigError(f"mfec: differences must be true or false, got {differences!r}")
-        for name in ("k", "capacity", "projection_above", "projection_dim"):
+        for name in ("k", "capacity", "projection_above", "projection_dim", "explore_hold"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"mfec: {name} must be an integer >= 1, got {value!r}")
@@ -476,12 +495,28 @@ class MFECAgent(BaseAgent):
     def _act(self, key: np.ndarray) -> int:
         self._key = key if self._window is None else self._raw_key
         self._q = self.values_of(key)
-        self._proposed = self.policy.select(self._q, self.greedy)
+        if self.explore_hold > 1 and not self.greedy:
+            self._proposed = self._held_or_greedy()
+        else:
+            self._proposed = self.policy.select(self._q, self.greedy)
         return self._proposed
+
+    def _held_or_greedy(self) -> int:
+        """Temporally extended epsilon-greedy (``explore_hold > 1``): go on with a held random action, start one, or play greedy."""
+        if self._hold_left > 0:
+            self._hold_left -= 1
+            return self._hold_action
+        rng = self.policy.rng
+        if self.epsilon and rng.random() < self.epsilon:
+            self._hold_action = int(rng.integers(self.n_actions))
+            self._hold_left = int(rng.integers(1, 2 * int(self.explore_hold))) - 1  # this step is the first
+            return self._hold_action
+        return self.policy.greedy_action(self._q)
 
     def begin_episode(self, obs: Any, info: dict | None = None) -> int:
         """Start an episode (an unfinished one is dropped unwritten) and return the first action."""
         self._episode, self._rewards = [], []
+        self._hold_left = 0  # a hold ends with its episode
         return self._act(self.embed(obs))
 
     def step(self, obs: Any, reward: float, terminated: bool, truncated: bool, executed_action: int | None = None,
@@ -504,7 +539,7 @@ class MFECAgent(BaseAgent):
         return self._act(key)
 
     def bootstrap_value(self, key: np.ndarray) -> float:
-        """``max_a Q_EC(key, a)`` over the actions whose table holds a row (0 if none does); marks nothing used.
+        """``max_a Q_EC(key, a)`` over the actions whose table holds a row; marks nothing used.
 
         What a truncated episode's last return bootstraps from: the fallback
         of an empty table is left out (it values untried actions, and a
