@@ -343,8 +343,6 @@ class MFECAgent(BaseAgent):
     #: and for ``explore_hold``: per-step epsilon-greedy
     explore_hold = 1
     _hold_action, _hold_left = 0, 0
-    #: the first cut episode (no table filled yet) bootstrapped from 0 before the "rate" rule
-    _first_cut = "zero"
 
     def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
                  epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
@@ -371,7 +369,6 @@ class MFECAgent(BaseAgent):
         self.explore_hold = explore_hold
         self.truncation = truncation
         self.seed = seed
-        self._first_cut = "rate"  # see bootstrap_value
         if truncation not in TRUNCATIONS:
             raise ConfigError(f"mfec: truncation must be one of {', '.join(map(repr, TRUNCATIONS))}, got {truncation!r}")
         check_window_params("mfec", window, window_decay, action_weight, 0.0, "running", scale_warmup,
@@ -547,15 +544,9 @@ class MFECAgent(BaseAgent):
         What a truncated episode's last return bootstraps from: the fallback
         of an empty table is left out (it values untried actions, and a
         stored return is kept by ``max``: an optimistic bootstrap would stay).
-        When no table holds a row (the first episode is being cut) it is the
-        value of going on at the episode's own mean reward, ``mean(r) / (1 -
-        gamma)`` (0 when ``gamma`` is 1), where 0 (the rule before) is
-        optimistic wherever rewards are negative.
         """
         filled = [a for a, table in enumerate(self.tables) if table.size]
         if not filled:
-            if self._first_cut == "rate" and self._rewards and self.gamma < 1.0:
-                return float(np.mean(self._rewards)) / (1.0 - float(self.gamma))
             return 0.0
         q = self.values_of(key, mark=False)
         return float(max(q[a] for a in filled))
