@@ -10,7 +10,8 @@
 # noisy: POPGym's NoisyPositionOnlyCartPoleEasy, 20 runs, about 20 min.
 # cartpole_choose / acrobot_choose / popgym_choose / khepera_choose: the runs on seeds >= 100 that chose the settings
 # (README, "How the defaults were chosen"); no report is copied for them.  acrobot_choose10 /
-# khepera_choose10: the same on seeds 100-109, after the time-limit bootstrap (README, "Time limits").
+# khepera_choose10: the same on seeds 100-109, after the time-limit bootstrap (README, "Time limits");
+# popgym_choose10: windowed mfec on seeds 100-109 with its refreshed units (README, "Units that follow the stream").
 # IBRL / IBRL_REPORT / SWEEP / JOBS override the commands, the sweep folder and the parallelism.
 # Every setting was chosen on seeds >= 100 (README.md).
 set -euo pipefail
@@ -37,6 +38,7 @@ declare -A ENV_ARGS=(
   [cartpole_choose]="env=gym env.id=CartPole-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
   [acrobot_choose]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
   [popgym_choose]="experiment=position_cartpole"
+  [popgym_choose10]="experiment=position_cartpole"
   [khepera_choose]="env=khepera_continuous"
   [acrobot_choose10]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
   [khepera_choose10]="env=khepera_continuous"
@@ -47,6 +49,7 @@ declare -A SEEDS=(
   [cartpole_choose]="range(100,110)"
   [acrobot_choose]="range(100,105)"
   [popgym_choose]="range(100,105)"
+  [popgym_choose10]="range(100,110)"
   [khepera_choose]="range(100,105)"
   [acrobot_choose10]="range(100,110)"
   [khepera_choose10]="range(100,110)"
@@ -133,6 +136,15 @@ VARIANTS=(
   "acrobot_choose10|mfec_eps01|agent=mfec agent.epsilon=0.1"
   "acrobot_choose10|mfec_k5|agent=mfec agent.k=5"
   "cartpole_choose|kernel_k41|agent=kernel agent.selector.k=41"
+  # units that follow the stream (README, "Units that follow the stream"): windowed mfec's tables re-keyed at
+  # each refresh of its scale (agent.scale_refresh=doubling, the default since) on seeds 100-109, the kernel
+  # preset's units frozen after the warm-up (the README ran seeds 100-104); the new kernel preset itself is
+  # cartpole_choose|kernel (seeds 100-109) and acrobot_choose|kernel (seeds 100-104)
+  "popgym_choose10|mfec_w2|agent=mfec_window"
+  "cartpole_choose|kernel_frozen_units|agent=kernel metric.scale_refresh=frozen"
+  # Acrobot-v1 after the units (the README ran held exploration on seeds 100-104)
+  "acrobot_choose10|mfec_window|agent=mfec_window"
+  "acrobot_choose|mfec_hold4|agent=mfec agent.explore_hold=4"
   "khepera_choose10|wnnm_bins_novelty|agent=wnnm agent.obs_bins=4 policy=novelty"
   "khepera_choose10|wnnm_bins_novelty_replay|agent=wnnm agent.obs_bins=4 policy=novelty policy.beta=0.5 update=wnnm_replay update.sweeps=3 update.gamma=0.8"
 )

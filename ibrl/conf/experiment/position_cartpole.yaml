@@ -4,7 +4,8 @@
 #   ibrl experiment=position_cartpole                  # windowed MFEC (agent=mfec_window)
 #   ibrl experiment=position_cartpole agent=window_kernel
 # No arbiter, 10^5 training steps (the issue's budget), a greedy evaluation of 10 episodes every
-# 25,000 steps.  Results: docs/results/continuous/README.md ("Memory").
+# 25,000 steps.  Results: docs/results/continuous/README.md ("Memory"): windowed MFEC with its
+# refreshed units, 10 of 10 seeds >= 0.9 at 10^5 steps (0.986 on seeds 0-9).
 defaults:
   - override /env: gym
   - override /agent: mfec_window
