@@ -61,3 +61,16 @@ def test_best_agent_is_the_max_of_means_at_the_baselines_seeds(compare, tmp_path
     assert lines[-1].startswith("ibrl ≥ baseline on 1 of 2 tasks at 100,000 steps")
     assert "intervals apart on 1)" in lines[-1]  # RepeatFirst: 0.5 ± 0 against 0.45 ± 0
     assert "0 of 1 at 10,000" in lines[-1]
+
+
+def test_agents_restricts_the_candidates_to_an_agent_fixed_in_advance(compare, tmp_path):
+    sweep = tmp_path / "sweep"
+    for k, (agent, value) in enumerate((("nsm", 0.2), ("nsm_obs", 0.9))):
+        _run(sweep / str(k), "RepeatPreviousEasy", agent, 0, {100000: value})
+    base = tmp_path / "deep.csv"
+    _baseline(base, [("RepeatPreviousEasy", 0, 100000, 0.5, "trained")])
+    best = "\n".join(compare.compare(sweep, base, "trained", [100000]))
+    fixed = compare.compare(sweep, base, "trained", [100000], agents=["nsm"])
+    assert "| RepeatPreviousEasy | 100,000 | nsm_obs (of 2) | 0.900 | 0.500 | 0 | yes |" in best
+    assert "| RepeatPreviousEasy | 100,000 | nsm (of 1) | 0.200 | 0.500 | 0 | no |" in fixed
+    assert fixed[-1].startswith("ibrl ≥ baseline on 0 of 1 tasks at 100,000 steps")

@@ -13,6 +13,8 @@ Per task and budget (each of ``--steps``):
   budget (``evaluations.csv``, as ``tables.py`` reads it) is highest: the max
   is taken over the agents run and over the reported seeds, not chosen on
   other seeds;
+* with ``--agents``, only those agents are candidates: ``--agents nsm``
+  compares one agent fixed in advance, with no max over agents;
 * its mean ± 95% half-width (Student t) and the baseline's, over the same
   seeds, and whether ibrl's mean is at or above the baseline's.
 
@@ -59,13 +61,14 @@ def _baseline(path: Path, settings: str) -> dict[tuple[str, int], dict[int, floa
     return out
 
 
-def compare(sweep: Path, baseline: Path, settings: str, steps: list[int]) -> list[str]:
-    """The Markdown lines of the comparison table and its count."""
+def compare(sweep: Path, baseline: Path, settings: str, steps: list[int],
+            agents: list[str] | None = None) -> list[str]:
+    """The Markdown lines of the comparison table and its count (``agents``: only these are ibrl's candidates)."""
     runs = _runs(sweep)
     base = _baseline(baseline, settings)
     agents_of: dict[str, dict[str, dict[int, dict[int, float]]]] = defaultdict(dict)
     for (task, agent), seeds in runs.items():
-        if agent != "random":
+        if agent != "random" and (agents is None or agent in agents):
             agents_of[task][agent] = seeds
     head = ["task", "env steps", "ibrl's best agent", "ibrl", f"RecurrentPPO ({settings})", "seeds", "ibrl ≥ baseline"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -111,8 +114,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--baseline", type=Path, default=Path(__file__).with_name("deep_baseline.csv"))
     parser.add_argument("--settings", default="small", help="the baseline rows' settings column")
     parser.add_argument("--steps", type=int, nargs="+", default=[10000, 100000])
+    parser.add_argument("--agents", nargs="+", metavar="NAME",
+                        help="only these agents are ibrl's candidates (e.g. one agent fixed in advance: no max)")
     args = parser.parse_args(argv)
-    print("\n".join(compare(args.sweep, args.baseline, args.settings, args.steps)))
+    print("\n".join(compare(args.sweep, args.baseline, args.settings, args.steps, args.agents)))
 
 
 if __name__ == "__main__":
