@@ -29,8 +29,9 @@ for table in "${TABLES[@]}"; do
     easy)  # the other Easy tasks with discrete observations: fewer agents and seeds (compute)
       agents=nsm,nsm_obs,tabular_q,random seeds="range(3)"
       tasks=AutoencodeEasy,CountRecallEasy,HigherLowerEasy,MultiarmedBanditEasy,BattleshipEasy,ConcentrationEasy,MineSweeperEasy ;;
-    deep)  # issue 19's target 2: ibrl's best agent against RecurrentPPO (--settings trained), 10^5 steps, 3 seeds
-      agents=nsm,nsm_obs,tabular_q,usm seeds="range(3)"
+    deep)  # issue 19's target 2: ibrl's best agent against RecurrentPPO (--settings trained), 10^5 steps, 10 seeds
+      # (the page's rows ran fewer seeds on the eight tasks other than RepeatFirst/RepeatPrevious: deep_baseline.md)
+      agents=nsm,nsm_obs,tabular_q,usm seeds="range(10)"
       tasks=AutoencodeEasy,RepeatPreviousEasy,RepeatFirstEasy,CountRecallEasy,MultiarmedBanditEasy,HigherLowerEasy,BattleshipEasy,ConcentrationEasy,MineSweeperEasy ;;
     *) echo "unknown table $table (targets | easy | deep)" >&2; exit 2 ;;
   esac
@@ -43,7 +44,7 @@ for table in "${TABLES[@]}"; do
   rm -f "$OUT/$table/report.md" "$OUT/$table"/learning_curves_ibrl_*.png
   "$PYTHON" "$OUT/tables.py" "$SWEEP/$table" --steps 10000 100000 --plots "$OUT/$table" > "$OUT/$table/tables.txt"  # a Markdown table (.txt: not a docs page)
   if [ "$table" = deep ]; then  # the baseline's rows (resumable, skips the rows already in the CSV), then the comparison
-    nice -n 10 "$PYTHON" benchmarks/deep_baseline.py --settings trained --tasks ${tasks//,/ } --seeds 0 1 2 \
+    nice -n 10 "$PYTHON" benchmarks/deep_baseline.py --settings trained --tasks ${tasks//,/ } --seeds 0 1 2 3 4 5 6 7 8 9 \
         --budgets 10000 100000 --eval-episodes 10 > /dev/null
     "$PYTHON" "$OUT/compare.py" "$SWEEP/$table" --baseline "$OUT/deep_baseline.csv" --settings trained \
         --steps 10000 100000 > "$OUT/$table/comparison.txt"
