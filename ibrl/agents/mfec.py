@@ -315,14 +315,11 @@ class MFECAgent(BaseAgent):
         action and a duration uniform in ``1 .. 2 explore_hold - 1``, and
         plays that action for that many steps (temporally extended
         epsilon-greedy, Dabney et al. 2021); the other steps are greedy.
-        Where a task pays for pumping energy (Acrobot-v1), a held random
-        action reaches the goal far more often than a per-step one: uniform
-        random play with holds of mean 4 reached it in 30 of 60 episodes,
-        per-step random play in 3 of 60.  With MFEC's defaults it did not
-        help there (holds of mean 4, Acrobot-v1 seeds 100-104, 20k steps:
-        greedy return -260.0 against -191.6 per step;
-        docs/results/continuous/README.md).  Training only: evaluations are
-        greedy, and a non-greedy rollout explores per step.
+        Meant for tasks that pay for pumping energy (Acrobot-v1), where a
+        held random action reaches the goal far more often than a per-step
+        one; what it measured there is on the continuous results page
+        (docs/results/continuous/README.md).  Training only: evaluations
+        are greedy, and a non-greedy rollout explores per step.
     truncation:
         How an episode cut by a time limit writes its returns: ``"bootstrap"``
         (from the cut state's value, see the module docstring) or
