@@ -263,13 +263,35 @@ def test_top_k_is_the_selection_of_every_candidate(seed, k, pool, grid, capacity
     metric = make_metric("window_rbf", window=2, bandwidth=1.5, scale_warmup=20)
     for chain, _ in random_chain(rng, 400, capacity=capacity, grid=grid):
         state = metric.bound_to(chain)
+        state.TRY_ABOVE = 0  # try the smaller radius whenever the last answer allows (it changes the cost only)
         got = state.top_k(k, pool)
         if len(chain) % 3 == 0:  # on other steps the full query does not run: the shortcut's own path goes on
             want = select_top_k(chain, *state.sparse_scores(), k, pool)
             for a in range(chain.n_actions):
                 np.testing.assert_array_equal(got.members(a)[0], want.members(a)[0])
                 np.testing.assert_array_equal(got.members(a)[1], want.members(a)[1])
-    assert state.near_sq is not None  # the smaller radius was tried
+
+
+@pytest.mark.parametrize("pool", ["per_action", "global"])
+def test_the_shortcut_is_tried_and_decides_on_spread_points(pool):
+    """On a chain of spread points (seeds 0-2, 400 steps) the smaller radius is asked, and it often decides: the
+    equivalence test above then compares the shortcut's own answers, not only the full query's."""
+    queries = []
+    for seed in range(3):
+        metric = make_metric("window_rbf", window=2, bandwidth=1.5, scale_warmup=20)
+        within = metric.within
+
+        def recording_within(chain, t, scratch, radius=None, seed=seed, within=within):
+            queries.append((seed, t, radius is not None))
+            return within(chain, t, scratch, radius)
+
+        metric.within = recording_within
+        for chain, _ in random_chain(np.random.default_rng(seed), 400):
+            metric.bound_to(chain).top_k(2, pool)
+    tried = {(seed, t) for seed, t, smaller in queries if smaller}
+    decided = tried - {(seed, t) for seed, t, smaller in queries if not smaller}
+    # measured (of 1,200 steps): per_action 1,038 tried, 880 decided; global 1,110 tried, 864 decided
+    assert len(tried) >= 500 and len(decided) >= len(tried) // 2, (len(tried), len(decided))
 
 
 def test_an_agent_on_the_shortcut_steps_as_one_that_selects_from_every_score():
