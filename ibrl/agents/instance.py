@@ -137,8 +137,10 @@ class InstanceAgent(BaseAgent):
         self.obs_bins_warmup = obs_bins_warmup
         self.obs_scale = obs_scale
         self._setup(observation_space, action_space, seed, obs_bins, obs_bins_warmup, obs_scale)
+        # an update rule is either a plain UpdateRule or Bindable (bound to the chain for its episode memory)
+        update_protocol = Bindable if isinstance(update, Bindable) else UpdateRule
         for name, part, protocol in (("metric", metric, Metric), ("selector", selector, Selector),
-                                     ("estimator", estimator, Estimator), ("update", update, Bindable if isinstance(update, Bindable) else UpdateRule),
+                                     ("estimator", estimator, Estimator), ("update", update, update_protocol),
                                      ("policy", policy, Policy)):
             _check_part(name, part, protocol)
         self.chain = InstanceChain(

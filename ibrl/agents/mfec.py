@@ -45,10 +45,10 @@ warm-up from a sample of the whole stream; the tables keep every row's raw
 window beside its key, and at the end of the warm-up and at each refresh
 every key is mapped again in the new units (the trees are rebuilt).  Why:
 the warm-up windows come from the first, short episodes of near-random
-play, where the cart barely moves, so their scale weighs the cart position
-about 16 times (and its change about 2.5 times) what the later, balancing
-episodes' spread gives it (POPGym PositionOnlyCartPoleEasy, seed 101); the
-neighbours then match the cart and not the pole.  ``"frozen"`` (how windowed
+play, where the cart barely moves, so their scale overweighs the cart
+position against what the later, balancing episodes' spread gives it, and
+the neighbours then match the cart and not the pole (the figures: the
+continuous results page, "Units that follow the stream").  ``"frozen"`` (how windowed
 MFEC ran before) keeps the warm-up's units for good and stores the rows of
 the episodes that end during the warm-up in warm-up units.  Windows make a
 partially observable task whose state a short history recovers (POPGym's

@@ -44,7 +44,7 @@ class TopKSelector(Params):
         """Neighbours of the newest instance from ``Metric.sparse_scores`` output.
 
         ``positions`` (int64, ascending, offsets from ``chain.start``) and
-        ``scores`` (float64, > 0).  Returns time ids; within each action the
-        neighbours are ordered by ascending (score, recency).
+        ``scores`` (float64, > 0).  Returns time ids, ordered as
+        :func:`~ibrl.core.selection.select_top_k` says.
         """
         return select_top_k(chain, positions, scores, int(self.k), self.pool)

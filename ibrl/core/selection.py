@@ -52,7 +52,10 @@ def select_top_k(chain, positions: np.ndarray, scores: np.ndarray, k: int, pool:
     overall; ``"per_action"``: for each action ``a``, the ``k`` largest
     among the instances whose *next* action was ``a`` (instances that close
     an episode never vote).  Ties go to the most recent.  Returns time ids;
-    within each action the neighbours are ordered by ascending (score, recency).
+    within each action the neighbours are ordered by ascending (score, recency),
+    except a global pool of at most ``k`` candidates: all of them, in recency
+    order, unsorted (sorting them would change the order estimators sum in,
+    and so committed results in their last bits).
     """
     ids = positions + chain.start if chain.start else positions
     if pool == "global":
