@@ -20,13 +20,13 @@ REPORT=(--ignore hydra.launcher.n_jobs train.eval_interval train.steps --group-b
         --metrics success eval_return_mean eval_episode_length_mean neighbour_purity neighbour_distinct_states
         train_episodes wall_seconds)
 
-for agent in nsm wnnm random; do
+for agent in nsm wnnm random usm; do
   nice -n 10 "$IBRL" -m "agent=$agent" "seed=range(10)" train.steps=10000 train.eval_interval=0 "${COMMON[@]}" \
       hydra.sweep.dir="$SWEEP/1e4/$agent" > /dev/null
 done
 "$IBRL_REPORT" "$SWEEP/1e4" --out "$OUT" "${REPORT[@]}"
 if [[ $LONG == 1 ]]; then
-  for agent in nsm wnnm; do
+  for agent in nsm wnnm usm; do
     nice -n 10 "$IBRL" -m "agent=$agent" "seed=range(10)" "${COMMON[@]}" hydra.sweep.dir="$SWEEP/1e5/$agent" > /dev/null
   done
   "$IBRL_REPORT" "$SWEEP/1e5" --out "$OUT/1e5" "${REPORT[@]}"

@@ -24,14 +24,15 @@ read -r -a TABLES <<< "${TABLES[*]}"
 for table in "${TABLES[@]}"; do
   case $table in
     targets)  # the issue's targets, RepeatFirst and RepeatPrevious (Easy): every agent, 10 seeds
-      # (add usm to the list once agent=usm is merged)
+      # (usm's rows on these two tasks are the deep table's)
       agents=nsm_obs,nsm,wnnm,window_q,tabular_q,random tasks=RepeatPreviousEasy,RepeatFirstEasy seeds="range(10)" ;;
     easy)  # the other Easy tasks with discrete observations: fewer agents and seeds (compute)
       agents=nsm,nsm_obs,tabular_q,random seeds="range(3)"
       tasks=AutoencodeEasy,CountRecallEasy,HigherLowerEasy,MultiarmedBanditEasy,BattleshipEasy,ConcentrationEasy,MineSweeperEasy ;;
     deep)  # issue 19's target 2: ibrl's best agent against RecurrentPPO (--settings trained), 10^5 steps, 10 seeds
-      # (the page's rows ran fewer seeds on the eight tasks other than RepeatFirst/RepeatPrevious: deep_baseline.md)
-      agents=nsm,nsm_obs,tabular_q,usm seeds="range(10)"
+      # (a superset of the page's sweeps, which ran nsm_obs and usm on RepeatFirst/RepeatPrevious only, usm on the
+      # seven others for seeds 0-2, and tabular_q on LabyrinthEscapeEasy too: deep_baseline.md)
+      agents=nsm,nsm_obs,tabular_q,usm,random seeds="range(10)"
       tasks=AutoencodeEasy,RepeatPreviousEasy,RepeatFirstEasy,CountRecallEasy,MultiarmedBanditEasy,HigherLowerEasy,BattleshipEasy,ConcentrationEasy,MineSweeperEasy ;;
     *) echo "unknown table $table (targets | easy | deep)" >&2; exit 2 ;;
   esac
