@@ -39,6 +39,7 @@ nav:
       - "bsuite memory_len: full report": results/bsuite/report.md
       - "MiniGrid Memory": results/minigrid/README.md
       - "MiniGrid Memory: full report": results/minigrid/report.md
+      - "MiniGrid Memory: 10⁵ steps, full report": results/minigrid/1e5/report.md
       - "POPGym: the recurrent deep baseline (RecurrentPPO)": results/popgym/deep_baseline.md
   - API reference: api.md
 exclude_docs: |

@@ -4,8 +4,8 @@
 # Hydra multirun per agent on the joblib launcher, then ibrl-report.  Run from the repository root (needs
 # the benchmarks extra):
 #     bash docs/results/minigrid/run.sh
-# LONG=1 also runs the preset's 10^5 steps (evaluations every 10^4) for nsm and wnnm into 1e5/ (not on
-# the page: this machine had no time for it).  IBRL / IBRL_REPORT / SWEEP / JOBS override the commands,
+# LONG=1 also runs the preset's 10^5 steps (evaluations every 10^4) for nsm, wnnm and usm into 1e5/ (on
+# the page: nsm and usm; wnnm was stopped for the time).  IBRL / IBRL_REPORT / SWEEP / JOBS override the commands,
 # the sweep folder and the parallelism.
 set -euo pipefail
 IBRL=${IBRL:-.venv/bin/ibrl}
