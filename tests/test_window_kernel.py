@@ -275,7 +275,7 @@ def test_top_k_is_the_selection_of_every_candidate(seed, k, pool, grid, capacity
 @pytest.mark.parametrize("pool", ["per_action", "global"])
 def test_the_shortcut_is_tried_and_decides_on_spread_points(pool):
     """On a chain of spread points (seeds 0-2, 400 steps) the smaller radius is asked, and it often decides: the
-    equivalence test above then compares the shortcut's own answers, not only the full query's."""
+    shortcut's own path runs at the default ``TRY_ABOVE`` (the equivalence test above checks its answers)."""
     queries = []
     for seed in range(3):
         metric = make_metric("window_rbf", window=2, bandwidth=1.5, scale_warmup=20)

@@ -48,11 +48,11 @@ the warm-up windows come from the first, short episodes of near-random
 play, where the cart barely moves, so their scale overweighs the cart
 position against what the later, balancing episodes' spread gives it, and
 the neighbours then match the cart and not the pole (the figures: the
-continuous results page, "Units that follow the stream").  ``"frozen"`` (how windowed
-MFEC ran before) keeps the warm-up's units for good and stores the rows of
-the episodes that end during the warm-up in warm-up units.  Windows make a
-partially observable task whose state a short history recovers (POPGym's
-PositionOnlyCartPole) look Markov to the tables.
+continuous results page, "Units that follow the stream").  ``"frozen"``
+(how windowed MFEC ran before) keeps the warm-up's units for good and
+stores the rows of the episodes that end during the warm-up in warm-up
+units.  Windows make a partially observable task whose state a short
+history recovers (POPGym's PositionOnlyCartPole) look Markov to the tables.
 """
 
 from __future__ import annotations
