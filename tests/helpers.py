@@ -41,6 +41,24 @@ class CueCorridor(gym.Env):
         return np.array([1, 0]), float(correct), True, False, {"cue": self._cue}
 
 
+class PositionOnlyObservation(gym.ObservationWrapper):
+    """An env's observation cut to the coordinates ``keep`` (a Box): CartPole's positions without their velocities."""
+
+    def __init__(self, env, keep=(0, 2)):
+        super().__init__(env)
+        self._keep = list(keep)
+        low, high = env.observation_space.low[self._keep], env.observation_space.high[self._keep]
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+
+    def observation(self, obs):
+        return obs[self._keep]
+
+
+def position_only_cartpole():
+    """CartPole-v1 cut at 200 steps, the velocities hidden (POPGym's PositionOnlyCartPoleEasy without popgym)."""
+    return PositionOnlyObservation(gym.make("CartPole-v1", max_episode_steps=200))
+
+
 def run_episodes(agent, env, n_episodes: int, seed: int = 0, actions: list | None = None) -> list[float]:
     """Run ``n_episodes`` with ``agent`` on ``env`` (reset with ``seed + episode``); returns the episode returns.
 

@@ -14,6 +14,7 @@ from ibrl.agents import MFECAgent, make_agent
 from ibrl.agents.mfec import ECTable
 from ibrl.core import ConfigError
 from ibrl.metrics.neighbour_index import BACKENDS
+from tests.helpers import position_only_cartpole
 
 
 def _brute_knn(keys, key, k):
@@ -129,30 +130,15 @@ def test_an_agent_saved_before_the_refresh_option_goes_on_frozen():
     assert make_agent("mfec", agent.observation_space, agent.action_space, window=2).scale_refresh == "doubling"
 
 
-def _positions_only_cartpole():
-    """CartPole-v1 cut at 200 steps, the velocities hidden (POPGym's PositionOnlyCartPoleEasy without popgym)."""
-
-    class PositionsOnly(gymnasium.ObservationWrapper):
-        def __init__(self, env):
-            super().__init__(env)
-            low, high = env.observation_space.low[[0, 2]], env.observation_space.high[[0, 2]]
-            self.observation_space = spaces.Box(low, high, dtype=np.float32)
-
-        def observation(self, obs):
-            return obs[[0, 2]]
-
-    return PositionsOnly(gymnasium.make("CartPole-v1", max_episode_steps=200))
-
-
 @pytest.mark.slow
 def test_refreshed_units_learn_positions_only_cartpole_better_than_frozen_ones():
     import ibrl
 
     returns = {}
     for refresh in ("doubling", "frozen"):
-        env = _positions_only_cartpole()
+        env = position_only_cartpole()
         agent = make_agent("mfec", env.observation_space, env.action_space, seed=0, window=2, scale_refresh=refresh)
-        result = ibrl.train(agent, env, 15_000, eval_env=_positions_only_cartpole(), seed=0, eval_episodes=5)
+        result = ibrl.train(agent, env, 15_000, eval_env=position_only_cartpole(), seed=0, eval_episodes=5)
         returns[refresh] = result.metrics["eval_return_mean"]
     # measured on seed 0 (15k steps, 5 greedy episodes of at most 200): doubling 195.6, frozen 149.0;
     # the margin asked, 25, is about half the 46.6 measured

@@ -9,6 +9,7 @@ from ibrl.core import InstanceChain
 from ibrl.core.errors import ConfigError
 from ibrl.metrics import make_metric
 from ibrl.metrics.window_embedding import WindowEmbedding
+from tests.helpers import position_only_cartpole
 
 
 def random_chain(rng, n, n_features=2, n_actions=2, capacity=None, episode_p=0.05, grid=None):
@@ -201,24 +202,6 @@ def test_windowed_mfec_keys_are_window_points_and_runs_repeat():
         make_agent("mfec", env.observation_space, env.action_space, window=0)
 
 
-class PositionOnly:
-    """CartPole-v1 with the velocities hidden (cart position and pole angle only): what a window gives back."""
-
-    def __new__(cls):
-        import gymnasium as gym
-
-        class _Wrapper(gym.ObservationWrapper):
-            def __init__(self, env):
-                super().__init__(env)
-                low, high = env.observation_space.low[[0, 2]], env.observation_space.high[[0, 2]]
-                self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-
-            def observation(self, obs):
-                return obs[[0, 2]]
-
-        return _Wrapper(gym.make("CartPole-v1", max_episode_steps=200))
-
-
 @pytest.mark.slow
 def test_a_window_learns_what_the_observation_hides():
     import ibrl
@@ -226,9 +209,9 @@ def test_a_window_learns_what_the_observation_hides():
 
     returns = {}
     for window in (1, 2):
-        env = PositionOnly()
+        env = position_only_cartpole()
         agent = make_agent("mfec", env.observation_space, env.action_space, seed=0, window=window)
-        result = ibrl.train(agent, env, 6000, eval_env=PositionOnly(), seed=0, eval_episodes=5)
+        result = ibrl.train(agent, env, 6000, eval_env=position_only_cartpole(), seed=0, eval_episodes=5)
         returns[window] = result.metrics["eval_return_mean"]
     # measured on seed 0 (6000 steps, 5 greedy episodes of at most 200): window 1 -> 42.2, window 2 -> 131.8;
     # the margin asked, 40, is under half the 89.6 measured
