@@ -239,3 +239,58 @@ def test_held_exploration_plays_runs_of_random_actions_and_is_plain_epsilon_gree
     old = MFECAgent(box, spaces.Discrete(3), seed=0)
     del old.__dict__["explore_hold"]  # a state file written before the option
     assert old.explore_hold == 1
+
+
+def test_the_annealed_rate_falls_linearly_over_training_steps_and_explores_at_that_rate():
+    box = spaces.Box(-10.0, 10.0, shape=(1,), dtype=np.float64)
+    obs = [np.array([v]) for v in np.random.default_rng(1).normal(size=600)]
+
+    def run(greedy=False, **params):
+        agent = MFECAgent(box, spaces.Discrete(3), obs_scale=None, seed=5, **params)
+        agent.tables[0].write(np.array([0.0]), 5.0, 1)  # action 0 is the greedy choice everywhere
+        for a in (1, 2):
+            agent.tables[a].write(np.array([0.0]), 1.0, 1)
+        agent.learning, agent.greedy = False, greedy
+        rates = [agent.current_epsilon()]
+        played = [agent.begin_episode(obs[0])]
+        for o in obs[1:]:
+            rates.append(agent.current_epsilon())
+            played.append(agent.step(o, 0.0, False, False))
+        return agent, played, rates
+
+    def reference(start, end, steps, hold, seed=5):  # the definition: rate at step t, then the held draw at it
+        gen, played, left, action = np.random.default_rng(seed), [], 0, 0
+        for t in range(len(obs)):
+            rate = start + min(t / steps, 1.0) * (end - start)
+            if left > 0:
+                left -= 1
+            elif gen.random() < rate:
+                action = int(gen.integers(3))
+                left = int(gen.integers(1, 2 * hold)) - 1 if hold > 1 else 0
+            else:
+                action = 0
+            played.append(action)
+        return played
+
+    agent, played, rates = run(epsilon=0.0, epsilon_start=1.0, epsilon_decay_steps=400, explore_hold=3)
+    assert rates[0] == 1.0 and rates[200] == pytest.approx(0.5) and rates[400:] == [0.0] * 200
+    assert played == reference(1.0, 0.0, 400, 3)
+    assert played[450:] == [0] * 150 and len(set(played[:100])) == 3  # random early, greedy once the rate is 0
+    _, per_step, _ = run(epsilon=0.1, epsilon_start=0.8, epsilon_decay_steps=300)
+    assert per_step == reference(0.8, 0.1, 300, 1)
+    # greedy steps are not training steps: the clock does not run
+    greedy_agent, greedy_played, greedy_rates = run(greedy=True, epsilon=0.0, epsilon_start=1.0, epsilon_decay_steps=400)
+    assert greedy_played == [0] * len(obs) and greedy_rates == [1.0] * len(obs)
+    # without a decay (either half unset) the rate is epsilon, and the draws are the plain policy's
+    assert run(epsilon=0.3, epsilon_start=0.9)[1] == run(epsilon=0.3)[1] == run(epsilon=0.3, epsilon_decay_steps=50)[1]
+    # the clock is running state: a checkpoint carries it, a clone starts afresh
+    restored = pickle.loads(pickle.dumps(agent))
+    assert restored.current_epsilon() == 0.0 and restored._explore_steps == agent._explore_steps == len(obs)
+    assert agent.clone().current_epsilon() == 1.0
+    for bad in ({"epsilon_start": 1.5}, {"epsilon_start": True}, {"epsilon_decay_steps": -1}, {"epsilon_decay_steps": 2.5}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            MFECAgent(box, spaces.Discrete(3), **bad)
+    old = MFECAgent(box, spaces.Discrete(3), seed=0)
+    for name in ("epsilon_start", "epsilon_decay_steps"):
+        del old.__dict__[name]  # a state file written before the option
+    assert old.current_epsilon() == old.epsilon
