@@ -16,6 +16,10 @@
 
 These wrappers change the action only: observations, rewards, episode ends
 and ``info`` are the wrapped env's.
+
+* :class:`ActionRepeat` changes time instead: each action is played for
+  ``repeat`` env steps (an agent's decision lasts that long), the rewards
+  summed: the frame skip of DQN and MFEC on Atari.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from gymnasium import spaces
 
 from ibrl.core.errors import ConfigError, InvalidActionError
 
-__all__ = ["FlattenMultiDiscreteAction", "DiscretizeBoxAction", "discrete_actions"]
+__all__ = ["FlattenMultiDiscreteAction", "DiscretizeBoxAction", "ActionRepeat", "discrete_actions"]
 
 
 def _check_index(action: Any, n: int, where: str) -> int:
@@ -111,6 +115,45 @@ class DiscretizeBoxAction(gym.ActionWrapper):
         """The ``Box`` value of level ``action``, in the wrapped space's shape and dtype."""
         index = _check_index(action, int(self.action_space.n), type(self).__name__)
         return np.full(self._shape, self.values[index], dtype=self.values.dtype)
+
+
+class ActionRepeat(gym.Wrapper):
+    """Each action played for ``repeat`` env steps, or until the episode ends: one step of this env.
+
+    A step returns the last observation, the sum of the rewards, the last
+    step's ``terminated``/``truncated`` and ``info``.  A time limit of the
+    wrapped env (its ``TimeLimit``) still counts env steps, so an episode
+    cut at 500 env steps lasts ``ceil(500 / repeat)`` steps here, and its
+    return is the same sum of rewards as without the wrapper.  Why: on tasks
+    that pay for pumping energy (Acrobot-v1) a greedy policy that switches
+    action every step can chatter in place (it did, for windowed MFEC, see
+    the continuous results page); a decision that lasts several steps cannot.
+
+    Raises
+    ------
+    ConfigError
+        If ``repeat`` is not an integer >= 1.
+    """
+
+    def __init__(self, env: gym.Env, repeat: int):
+        super().__init__(env)
+        self.repeat = self.check(repeat)
+
+    @staticmethod
+    def check(repeat: Any) -> int:
+        """``repeat`` as an int, or ConfigError if it is not an integer >= 1."""
+        if isinstance(repeat, bool) or not isinstance(repeat, (int, np.integer)) or repeat < 1:
+            raise ConfigError(f"action_repeat must be an integer >= 1, got {repeat!r}")
+        return int(repeat)
+
+    def step(self, action: Any):
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
 
 
 def discrete_actions(env: gym.Env, box_levels: int | None = None) -> gym.Env:

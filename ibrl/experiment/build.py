@@ -22,6 +22,7 @@ from omegaconf import DictConfig
 from ibrl.agents.baselines import BehaviourAgent  # noqa: F401  (its old import path)
 from ibrl.core.arbiter import Arbiter
 from ibrl.core.errors import ConfigError, IbrlError, UnknownNameError
+from ibrl.envs.wrappers import ActionRepeat
 
 
 def instantiate(node: Any, **kwargs: Any) -> Any:
@@ -75,8 +76,13 @@ def unexpected_parameter(exc: Exception, cause: BaseException | None) -> ConfigE
     return UnexpectedParameter(f"{target.rsplit('.', 1)[-1]} has no parameter {name!r} ({hint})")
 
 
-def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gymnasium.Env:
+def make_env(id: str, max_episode_steps: int | None = None, action_repeat: int = 1, **kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make(id, **kwargs)``; ``None`` kwargs are dropped (the env's default applies).
+
+    ``action_repeat > 1`` plays each action that many env steps
+    (:class:`ibrl.envs.wrappers.ActionRepeat`, outside the time limit): a
+    run's ``train.steps`` then counts decisions, each up to
+    ``action_repeat`` env steps.
 
     ``max_episode_steps`` (``None``: the env's own) goes where the env's
     registration says: into its constructor kwargs when its ``EnvSpec``
@@ -97,6 +103,7 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
     """
     import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
+    ActionRepeat.check(action_repeat)  # before the env is built
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     if ":" in id:  # gymnasium's "module:EnvId" form (e.g. highway_env:highway-fast-v0): the module registers the id
         module, id = id.split(":", 1)
@@ -109,11 +116,12 @@ def make_env(id: str, max_episode_steps: int | None = None, **kwargs: Any) -> gy
     except gymnasium.error.Error as exc:
         raise UnknownNameError(f"env.id={id}: {exc}") from None
     try:
-        return _make(spec, max_episode_steps, kwargs)
+        env = _make(spec, max_episode_steps, kwargs)
     except TypeError as exc:
         if "unexpected keyword argument" not in str(exc):
             raise
         raise ConfigError(f"env.id={id}: {exc}") from None
+    return env if ActionRepeat.check(action_repeat) == 1 else ActionRepeat(env, action_repeat)
 
 
 def _make(spec: Any, max_episode_steps: int | None, kwargs: dict) -> gymnasium.Env:

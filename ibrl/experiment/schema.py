@@ -213,8 +213,9 @@ def env_node(name: str, env_id: str | None) -> type:
     fields: list = [("_target_", str, field(default="ibrl.experiment.build.make_env")),
                     ("id", str, field(default=MISSING if env_id is None else env_id))]
     horizon = ("max_episode_steps", Optional[int], field(default=None))
+    repeat = [("action_repeat", int, field(default=1))]  # make_env's own: each action held this many env steps
     if env_id is None:
-        return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon])
+        return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon] + repeat)
     import gymnasium
     from gymnasium.envs.registration import load_env_creator
 
@@ -228,8 +229,8 @@ def env_node(name: str, env_id: str | None) -> type:
             horizon = (f.name, f.type, _copy_default(f))
     if spec.max_episode_steps is not None:  # the registration's TimeLimit: what make_env gives without one
         horizon = ("max_episode_steps", Optional[int], field(default=int(spec.max_episode_steps)))
-    rest = [(f.name, f.type, _copy_default(f)) for f in own if f.name != "max_episode_steps"]
-    return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon] + rest)
+    rest = [(f.name, f.type, _copy_default(f)) for f in own if f.name not in ("max_episode_steps", "action_repeat")]
+    return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon] + repeat + rest)
 
 
 def _copy_default(f: dataclasses.Field) -> dataclasses.Field:
