@@ -170,9 +170,10 @@ def test_env_schemas_match_the_khepera_constructor():
 
     node = OmegaConf.to_container(OmegaConf.structured(env_node("khepera", "ibrl/KheperaLight-v0")))
     defaults = _defaults(KheperaLightEnv)
-    assert set(node) == {"_target_", "id"} | set(defaults) - {"render_mode"}
+    assert set(node) == {"_target_", "id", "action_repeat"} | set(defaults) - {"render_mode"}
+    assert node["action_repeat"] == 1  # make_env's own option, not the env's
     for key, value in node.items():
-        if key in ("_target_", "id"):
+        if key in ("_target_", "id", "action_repeat"):
             continue
         if key == "layout":  # all null: the room as shipped, as the constructor's None
             from ibrl.envs.khepera import RoomLayout

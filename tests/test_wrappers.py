@@ -9,7 +9,7 @@ from gymnasium import spaces
 from hypothesis import given, settings, strategies as st
 
 from ibrl.core import ConfigError, InvalidActionError, make_encoder
-from ibrl.envs.wrappers import DiscretizeBoxAction, FlattenMultiDiscreteAction, discrete_actions
+from ibrl.envs.wrappers import ActionRepeat, DiscretizeBoxAction, FlattenMultiDiscreteAction, discrete_actions
 
 
 class _Recorder(gym.Env):
@@ -125,3 +125,66 @@ def test_tuple_fast_path_leaves_bad_observations_to_the_checked_path():
                          ((0,), "expected a tuple of 2")]:
         with pytest.raises(Exception, match=message):
             enc.encode(bad)
+
+
+@pytest.mark.parametrize("repeat", [1, 3, 4])
+def test_action_repeat_is_the_env_played_repeat_steps_per_action_with_the_rewards_summed(repeat):
+    from ibrl.experiment.build import make_env
+
+    wrapped, plain = make_env("Acrobot-v1", action_repeat=repeat), gym.make("Acrobot-v1")
+    assert isinstance(wrapped, ActionRepeat) == (repeat > 1)
+    actions = np.random.default_rng(repeat).integers(3, size=600)
+    obs, _ = wrapped.reset(seed=7)
+    ref_obs, _ = plain.reset(seed=7)
+    assert np.array_equal(obs, ref_obs)
+    env_steps = steps = 0
+    for action in actions:
+        obs, reward, terminated, truncated, _ = wrapped.step(int(action))
+        steps += 1
+        ref_reward = 0.0
+        for _ in range(repeat):  # the definition: the same action, until the repeat or the episode ends
+            ref_obs, r, ref_term, ref_trunc, _ = plain.step(int(action))
+            ref_reward += r
+            env_steps += 1
+            if ref_term or ref_trunc:
+                break
+        assert np.array_equal(obs, ref_obs) and reward == ref_reward
+        assert (terminated, truncated) == (ref_term, ref_trunc)
+        if terminated or truncated:
+            break
+    # the time limit counts env steps (a cut at 500 takes ceil(500 / repeat) steps here); a swing-up ends earlier
+    assert (truncated and env_steps == 500) or (terminated and env_steps < 500)
+    assert steps == -(-env_steps // repeat)
+
+
+def test_action_repeat_ends_a_repeat_at_the_episode_end():
+    from gymnasium.wrappers import TimeLimit
+
+    env = ActionRepeat(TimeLimit(_Recorder(spaces.Discrete(2)), max_episode_steps=5), 4)
+    env.reset()
+    assert env.step(1)[3] is False and len(env.unwrapped.received) == 4
+    assert env.step(0)[3] is True and env.unwrapped.received == [1, 1, 1, 1, 0]  # cut after one more env step
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "4"])
+def test_a_bad_action_repeat_is_refused_before_the_env_is_built(bad):
+    from ibrl.experiment.build import make_env
+
+    with pytest.raises(ConfigError, match="action_repeat must be an integer >= 1"):
+        make_env("Acrobot-v1", action_repeat=bad)
+
+
+def test_action_repeat_is_an_option_of_every_env_on_the_command_line():
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ibrl.experiment.build import build_env
+
+    GlobalHydra.instance().clear()
+    with initialize_config_module("ibrl.conf", version_base="1.3"):
+        default = compose("config", overrides=["env=gym", "env.id=Acrobot-v1"])
+        cfg = compose("config", overrides=["env=gym", "env.id=Acrobot-v1", "env.action_repeat=4"])
+    GlobalHydra.instance().clear()
+    assert default.env.action_repeat == 1 and not isinstance(build_env(default.env), ActionRepeat)
+    env = build_env(cfg.env)
+    assert isinstance(env, ActionRepeat) and env.repeat == 4
