@@ -282,17 +282,7 @@ class MFECAgent(BaseAgent):
     gamma:
         Discount of the returns written at episode end, in [0, 1].
     epsilon:
-        Exploration rate of the epsilon-greedy policy, in [0, 1]; with a
-        decay, the rate the decay ends at.
-    epsilon_start, epsilon_decay_steps:
-        An annealed exploration rate: the rate is ``epsilon_start`` at the
-        first training step and falls linearly to ``epsilon`` over
-        ``epsilon_decay_steps`` training steps (steps chosen not greedily),
-        then stays there (``epsilon_start`` None or ``epsilon_decay_steps``
-        0: ``epsilon`` throughout).  As in DQN: an early rate of 1 fills the
-        tables from (held) random play, and a low rate late makes the
-        training episodes the greedy policy's, so that the values of the
-        states the greedy policy visits are written by returns it earned.
+        Exploration rate of the epsilon-greedy policy, in [0, 1].
     capacity:
         Rows per action table (int >= 1); least recently used evicted.
     fallback:
@@ -349,14 +339,10 @@ class MFECAgent(BaseAgent):
     scale_refresh = "frozen"
     #: and for ``explore_hold``: per-step epsilon-greedy
     explore_hold = 1
-    #: and for the annealed rate: none
-    epsilon_start, epsilon_decay_steps = None, 0
     _hold_action, _hold_left = 0, 0
-    _explore_steps = 0  # training steps chosen so far (the annealed rate's clock)
 
     def __init__(self, observation_space: Any, action_space: Any, k: int = 21, gamma: float = 0.99,
-                 epsilon: float = 0.05, epsilon_start: float | None = None, epsilon_decay_steps: int = 0,
-                 capacity: int = 100_000, fallback: float = 1000.0,
+                 epsilon: float = 0.05, capacity: int = 100_000, fallback: float = 1000.0,
                  obs_scale: str | None = None, projection_above: int = 64, projection_dim: int = 32,
                  window: int = 1, window_decay: float = 1.0, action_weight: float = 0.5, differences: bool = True,
                  scale_warmup: int = 500, scale_refresh: str = "doubling", explore_hold: int = 1,
@@ -366,8 +352,6 @@ class MFECAgent(BaseAgent):
         self.k = k
         self.gamma = gamma
         self.epsilon = epsilon
-        self.epsilon_start = epsilon_start
-        self.epsilon_decay_steps = epsilon_decay_steps
         self.capacity = capacity
         self.fallback = fallback
         self.obs_scale = obs_scale
@@ -393,11 +377,6 @@ class MFECAgent(BaseAgent):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"mfec: {name} must be an integer >= 1, got {value!r}")
         _check_gamma(gamma)
-        if epsilon_start is not None and not (isinstance(epsilon_start, (int, float)) and not isinstance(epsilon_start, bool)
-                                              and 0.0 <= epsilon_start <= 1.0):
-            raise ConfigError(f"mfec: epsilon_start must be null or a number in [0, 1], got {epsilon_start!r}")
-        if isinstance(epsilon_decay_steps, bool) or not isinstance(epsilon_decay_steps, (int, np.integer)) or epsilon_decay_steps < 0:
-            raise ConfigError(f"mfec: epsilon_decay_steps must be an integer >= 0, got {epsilon_decay_steps!r}")
         if not (isinstance(fallback, (int, float)) and not isinstance(fallback, bool) and math.isfinite(fallback)):
             raise ConfigError(f"mfec: fallback must be a finite number, got {fallback!r}")
         self._setup(observation_space, action_space, seed, obs_scale=obs_scale)
@@ -513,41 +492,21 @@ class MFECAgent(BaseAgent):
     def _act(self, key: np.ndarray) -> int:
         self._key = key if self._window is None else self._raw_key
         self._q = self.values_of(key)
-        if self.greedy:
-            self._proposed = self.policy.select(self._q, True)
-        elif self.explore_hold > 1 or self._annealed():
-            self._proposed = self._held_or_greedy(self.current_epsilon())
-            self._explore_steps += 1
+        if self.explore_hold > 1 and not self.greedy:
+            self._proposed = self._held_or_greedy()
         else:
-            self._proposed = self.policy.select(self._q, False)
+            self._proposed = self.policy.select(self._q, self.greedy)
         return self._proposed
 
-    def _annealed(self) -> bool:
-        return self.epsilon_start is not None and self.epsilon_decay_steps > 0
-
-    def current_epsilon(self) -> float:
-        """The exploration rate of the next training step (``epsilon`` unless annealed, see the class docstring)."""
-        if not self._annealed():
-            return float(self.epsilon)
-        if self._explore_steps >= self.epsilon_decay_steps:
-            return float(self.epsilon)
-        done = self._explore_steps / self.epsilon_decay_steps
-        return float(self.epsilon_start) + done * (float(self.epsilon) - float(self.epsilon_start))
-
-    def _held_or_greedy(self, epsilon: float) -> int:
-        """Epsilon-greedy at rate ``epsilon``, an exploratory action held ``explore_hold`` steps on average.
-
-        Goes on with a held random action, starts one, or plays greedy; at
-        ``explore_hold`` 1 the draws are the policy's own epsilon-greedy's.
-        """
+    def _held_or_greedy(self) -> int:
+        """Temporally extended epsilon-greedy (``explore_hold > 1``): go on with a held random action, start one, or play greedy."""
         if self._hold_left > 0:
             self._hold_left -= 1
             return self._hold_action
         rng = self.policy.rng
-        if epsilon and rng.random() < epsilon:
+        if self.epsilon and rng.random() < self.epsilon:
             self._hold_action = int(rng.integers(self.n_actions))
-            if self.explore_hold > 1:
-                self._hold_left = int(rng.integers(1, 2 * int(self.explore_hold))) - 1  # this step is the first
+            self._hold_left = int(rng.integers(1, 2 * int(self.explore_hold))) - 1  # this step is the first
             return self._hold_action
         return self.policy.greedy_action(self._q)
 
