@@ -8,6 +8,7 @@
 # highway-env (~10 steps/s) about an hour.  Then tables.py prints the README's tables.
 # popgym / acrobot (README, "Memory"): 90 more runs, about 2 h here (popgym needs `pip install popgym`).
 # noisy: POPGym's NoisyPositionOnlyCartPoleEasy, 20 runs, about 20 min.
+# acrobot_repeat: experiment=acrobot and random play with its repeat, 20 runs, about 3 min; acrobot_choose20: its choice.
 # cartpole_choose / acrobot_choose / popgym_choose / khepera_choose: the runs on seeds >= 100 that chose the settings
 # (README, "How the defaults were chosen"); no report is copied for them.  acrobot_choose10 /
 # khepera_choose10: the same on seeds 100-109, after the time-limit bootstrap (README, "Time limits");
@@ -43,6 +44,10 @@ declare -A ENV_ARGS=(
   [acrobot_choose10]="env=gym env.id=Acrobot-v1 arbiter=none train.steps=20000 train.eval_interval=5000"
   [khepera_choose10]="env=khepera_continuous"
   [noisy]="experiment=position_cartpole env.id=popgym:popgym-NoisyPositionOnlyCartPoleEasy-v0"
+  # Acrobot-v1 with a decision held for n env steps (README, "Acrobot-v1: a decision held for four steps"):
+  # the choice on seeds 110-129 (each variant sets its repeat and budget) and the preset on seeds 0-9
+  [acrobot_choose20]="env=gym env.id=Acrobot-v1 arbiter=none"
+  [acrobot_repeat]="experiment=acrobot"
 )
 # env | its seeds (default: the reported ones, 0-9)
 declare -A SEEDS=(
@@ -53,6 +58,7 @@ declare -A SEEDS=(
   [khepera_choose]="range(100,105)"
   [acrobot_choose10]="range(100,110)"
   [khepera_choose10]="range(100,110)"
+  [acrobot_choose20]="range(110,130)"
 )
 # env | the figures of metrics.json that ibrl-report tabulates
 declare -A METRICS=(
@@ -147,6 +153,20 @@ VARIANTS=(
   "acrobot_choose|mfec_hold4|agent=mfec agent.explore_hold=4"
   "khepera_choose10|wnnm_bins_novelty|agent=wnnm agent.obs_bins=4 policy=novelty"
   "khepera_choose10|wnnm_bins_novelty_replay|agent=wnnm agent.obs_bins=4 policy=novelty policy.beta=0.5 update=wnnm_replay update.sweeps=3 update.gamma=0.8"
+  # Acrobot-v1, seeds 110-129: 20,000 env steps as 20000/n decisions of n env steps (the README's table; its
+  # annealed-rate rows ran the reverted option of commit e6e3d23, and its kernel row seeds 110-119 only)
+  "acrobot_choose20|mfec_r4_eps01|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=mfec agent.epsilon=0.1"
+  "acrobot_choose20|mfec_window_r4|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=mfec_window agent.epsilon=0.2 agent.k=31"
+  "acrobot_choose20|mfec_r4_eps02|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=mfec agent.epsilon=0.2 agent.k=31"
+  "acrobot_choose20|mfec_r4|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=mfec"
+  "acrobot_choose20|mfec_r2_eps02|env.action_repeat=2 train.steps=10000 train.eval_interval=2500 agent=mfec agent.epsilon=0.2 agent.k=31"
+  "acrobot_choose20|mfec_r4_hold2|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=mfec agent.epsilon=0.2 agent.explore_hold=2 agent.k=31"
+  "acrobot_choose20|mfec_r8_eps02|env.action_repeat=8 train.steps=2500 train.eval_interval=625 agent=mfec agent.epsilon=0.2 agent.k=31"
+  "acrobot_choose20|mfec_window_held|train.steps=20000 train.eval_interval=5000 agent=mfec_window agent.epsilon=0.2 agent.explore_hold=4 agent.k=31"
+  "acrobot_choose20|mfec_window_held_cap3000|train.steps=20000 train.eval_interval=5000 agent=mfec_window agent.epsilon=0.2 agent.explore_hold=4 agent.k=31 agent.capacity=3000"
+  "acrobot_choose20|kernel_r4|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=kernel"
+  "acrobot_repeat|mfec_acrobot|agent=mfec_acrobot"
+  "acrobot_repeat|random|agent=random"
 )
 
 for env in "${ENVS[@]}"; do
