@@ -188,3 +188,18 @@ def test_action_repeat_is_an_option_of_every_env_on_the_command_line():
     assert default.env.action_repeat == 1 and not isinstance(build_env(default.env), ActionRepeat)
     env = build_env(cfg.env)
     assert isinstance(env, ActionRepeat) and env.repeat == 4
+
+
+def test_action_repeat_keeps_a_counted_flag_raised_on_any_of_its_steps():
+    class Bumpy(_Recorder):
+        metadata = {"info_counters": {"collisions": "collision"}}
+
+        def step(self, action):
+            super().step(action)
+            return 0, 1.0, False, False, {"collision": len(self.received) == 2, "other": len(self.received)}
+
+    env = ActionRepeat(Bumpy(spaces.Discrete(2)), 3)
+    env.reset()
+    _, reward, _, _, info = env.step(1)
+    assert reward == 3.0 and info == {"collision": True, "other": 3}  # the flag of step 2, the rest of step 3
+    assert env.step(0)[4] == {"collision": False, "other": 6}

@@ -121,7 +121,9 @@ class ActionRepeat(gym.Wrapper):
     """Each action played for ``repeat`` env steps, or until the episode ends: one step of this env.
 
     A step returns the last observation, the sum of the rewards, the last
-    step's ``terminated``/``truncated`` and ``info``.  A time limit of the
+    step's ``terminated``/``truncated`` and ``info``, in which each flag the
+    env declares a run counts (``metadata["info_counters"]``: the Khepera's
+    ``collision``) is true if it was on any of the steps.  A time limit of the
     wrapped env (its ``TimeLimit``) still counts env steps, so an episode
     cut at 500 env steps lasts ``ceil(500 / repeat)`` steps here, and its
     return is the same sum of rewards as without the wrapper.  Why: on tasks
@@ -147,12 +149,16 @@ class ActionRepeat(gym.Wrapper):
         return int(repeat)
 
     def step(self, action: Any):
-        total = 0.0
+        total, flagged = 0.0, set()
+        flags = tuple(((self.env.metadata or {}).get("info_counters") or {}).values())
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += float(reward)
+            flagged.update(key for key in flags if info.get(key))
             if terminated or truncated:
                 break
+        if flagged:  # a counted event on an earlier step is not lost with that step's info
+            info = {**info, **{key: True for key in flagged}}
         return obs, total, terminated, truncated, info
 
 
