@@ -203,3 +203,14 @@ def test_action_repeat_keeps_a_counted_flag_raised_on_any_of_its_steps():
     _, reward, _, _, info = env.step(1)
     assert reward == 3.0 and info == {"collision": True, "other": 3}  # the flag of step 2, the rest of step 3
     assert env.step(0)[4] == {"collision": False, "other": 6}
+
+
+def test_a_plugin_env_node_takes_action_repeat_as_every_env_node_does():
+    import dataclasses
+
+    from ibrl.experiment.plugins import plugin_env_node
+    from ibrl.experiment.schema import env_node
+
+    for node in (plugin_env_node("my/Env-v0"), env_node("gym", None), env_node("acrobot", "Acrobot-v1")):
+        defaults = {f.name: f.default for f in dataclasses.fields(node)}
+        assert defaults["action_repeat"] == 1 and defaults["_target_"] == "ibrl.experiment.build.make_env"

@@ -192,18 +192,20 @@ def node_for(obj: Any, group: str, name: str, skip: set[str] | frozenset = froze
 def plugin_env_node(name: str, obj: Any = None) -> Any:
     """The node of an env plugin: :func:`ibrl.experiment.build.make_env` with the plugin's name as ``id``.
 
-    ``max_episode_steps`` as on every env node (make_env passes it on or
-    wraps a TimeLimit), so an experiment preset that sets
-    ``env.max_episode_steps`` composes with a plugin env too; then the
+    ``max_episode_steps`` and ``action_repeat`` as on every env node (make_env
+    passes the first on or wraps a TimeLimit, and holds each action for the
+    second), so an experiment preset that sets them composes with a plugin
+    env too; then the
     parameters of the plugin's constructor ``obj`` (``env.length=7``), as for
     the built-in envs.
     """
     fields = [("_target_", str, dataclasses.field(default="ibrl.experiment.build.make_env")),
               ("id", str, dataclasses.field(default=name)),
-              ("max_episode_steps", Optional[int], dataclasses.field(default=None))]
+              ("max_episode_steps", Optional[int], dataclasses.field(default=None)),
+              ("action_repeat", int, dataclasses.field(default=1))]
     if obj is not None:
         own = dataclasses.fields(node_for(obj, "env", name))
-        fields += [(f.name, f.type, f) for f in own if f.name not in ("_target_", "id", "max_episode_steps")]
+        fields += [(f.name, f.type, f) for f in own if f.name not in ("_target_", "id", "max_episode_steps", "action_repeat")]
     return dataclasses.make_dataclass(f"Plugin_env_{name}".replace("-", "_"), fields)
 
 
