@@ -164,6 +164,7 @@ VARIANTS=(
   "acrobot_choose20|mfec_r8_eps02|env.action_repeat=8 train.steps=2500 train.eval_interval=625 agent=mfec agent.epsilon=0.2 agent.k=31"
   "acrobot_choose20|mfec_window_held|train.steps=20000 train.eval_interval=5000 agent=mfec_window agent.epsilon=0.2 agent.explore_hold=4 agent.k=31"
   "acrobot_choose20|mfec_window_held_cap3000|train.steps=20000 train.eval_interval=5000 agent=mfec_window agent.epsilon=0.2 agent.explore_hold=4 agent.k=31 agent.capacity=3000"
+  "acrobot_choose20|mfec_eps01|train.steps=20000 train.eval_interval=5000 agent=mfec agent.epsilon=0.1"
   "acrobot_choose20|kernel_r4|env.action_repeat=4 train.steps=5000 train.eval_interval=1250 agent=kernel"
   "acrobot_repeat|mfec_acrobot|agent=mfec_acrobot"
   "acrobot_repeat|random|agent=random"

@@ -6,7 +6,7 @@
 # 5,000 training steps (decisions) are at most 20,000 env steps; the 500-step cut still counts env steps
 # and a return is the same sum of rewards as without the repeat.  Why: a greedy MFEC policy that decides
 # every step can chatter between the two torques and hang still; a held decision pumps energy.  MFEC at
-# epsilon 0.1 with k 21 (agent=mfec_acrobot), chosen on seeds 110-129 among 20 settings (-123.1 +- 11.3); on seeds 0-9
+# epsilon 0.1 with k 21 (agent=mfec_acrobot), chosen on seeds 110-129 among 15 settings (-123.1 +- 11.3); on seeds 0-9
 # -114.9 +- 13.4, every seed swings up.  Results: docs/results/continuous/README.md ("Acrobot-v1: a
 # decision held for four steps").
 defaults:
