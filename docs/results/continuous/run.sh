@@ -101,6 +101,8 @@ VARIANTS=(
   "popgym|mfec|agent=mfec"
   "popgym|kernel|agent=kernel"
   "popgym|random|agent=random"
+  "popgym|nsm_bins|agent=nsm agent.obs_bins=8"
+  "popgym|tabular_q_bins|agent=tabular_q agent.obs_bins=8"
   "acrobot|kernel|agent=kernel"
   "acrobot|mfec|agent=mfec"
   "noisy|mfec_window|agent=mfec_window"
