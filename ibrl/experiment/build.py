@@ -103,7 +103,7 @@ def make_env(id: str, max_episode_steps: int | None = None, action_repeat: int =
     """
     import ibrl.envs  # noqa: F401  (registers the ibrl/* ids)
 
-    ActionRepeat.check(action_repeat)  # before the env is built
+    repeat = ActionRepeat.check(action_repeat)  # before the env is built
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     if ":" in id:  # gymnasium's "module:EnvId" form (e.g. highway_env:highway-fast-v0): the module registers the id
         module, id = id.split(":", 1)
@@ -121,7 +121,7 @@ def make_env(id: str, max_episode_steps: int | None = None, action_repeat: int =
         if "unexpected keyword argument" not in str(exc):
             raise
         raise ConfigError(f"env.id={id}: {exc}") from None
-    return env if ActionRepeat.check(action_repeat) == 1 else ActionRepeat(env, action_repeat)
+    return env if repeat == 1 else ActionRepeat(env, repeat)
 
 
 def _make(spec: Any, max_episode_steps: int | None, kwargs: dict) -> gymnasium.Env:
