@@ -68,6 +68,7 @@ declare -A METRICS=(
   [popgym]="eval_return_mean wall_seconds"
   [acrobot]="eval_return_mean wall_seconds"
   [noisy]="eval_return_mean wall_seconds"
+  [acrobot_repeat]="eval_return_mean eval_episode_length_mean wall_seconds"
 )
 # env | name | agent overrides (one multirun each; the name is the sweep subfolder)
 VARIANTS=(
