@@ -293,3 +293,16 @@ def test_checkpoint_cadence_in_steps_and_in_wall_time(monkeypatch, tmp_path, int
 def test_the_default_run_checkpoints_on_the_time_cadence_only(tmp_path):
     cfg = make_cfg("env=khepera")
     assert cfg.train.checkpoint_interval == 0 and cfg.train.checkpoint_seconds == 60.0
+
+
+def test_a_run_with_action_repeat_resumed_mid_episode_equals_the_run_in_one_go(tmp_path):
+    """The repeat wrapper holds no state: a checkpoint taken inside an episode continues it exactly."""
+    over = ["env=gym", "env.id=Acrobot-v1", "env.action_repeat=4", "arbiter=none", "agent=mfec", "train.steps=400",
+            "train.eval_interval=200", "eval.episodes=2", "seed=3"]
+    whole = run(make_cfg(*over), tmp_path / "whole")
+    assert run(make_cfg(*over, "train.stop_at=210"), tmp_path / "split") is None  # inside the second episode (125-250)
+    payload, _ = ckpt.load_checkpoint(tmp_path / "split" / ckpt.FILENAME)
+    assert payload["env"]["exact"]
+    resumed = execute(make_cfg(f"resume={tmp_path / 'split'}"), tmp_path / "x", [f"resume={tmp_path / 'split'}"])
+    assert (tmp_path / "split" / "evaluations.csv").read_text() == (tmp_path / "whole" / "evaluations.csv").read_text()
+    assert resumed["eval_return_mean"] == whole["eval_return_mean"] and resumed["train_steps"] == 400
