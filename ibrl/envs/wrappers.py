@@ -140,6 +140,7 @@ class ActionRepeat(gym.Wrapper):
     def __init__(self, env: gym.Env, repeat: int):
         super().__init__(env)
         self.repeat = self.check(repeat)
+        self._flags = tuple(((env.metadata or {}).get("info_counters") or {}).values())  # the info keys a run counts
 
     @staticmethod
     def check(repeat: Any) -> int:
@@ -150,11 +151,10 @@ class ActionRepeat(gym.Wrapper):
 
     def step(self, action: Any):
         total, flagged = 0.0, set()
-        flags = tuple(((self.env.metadata or {}).get("info_counters") or {}).values())
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += float(reward)
-            flagged.update(key for key in flags if info.get(key))
+            flagged.update(key for key in self._flags if info.get(key))
             if terminated or truncated:
                 break
         if flagged:  # a counted event on an earlier step is not lost with that step's info

@@ -189,6 +189,16 @@ def node_for(obj: Any, group: str, name: str, skip: set[str] | frozenset = froze
     return dataclasses.make_dataclass(f"Node_{group}_{name}".replace("-", "_").replace("/", "_"), fields)
 
 
+#: make_env's own options, on every env node beside ``_target_`` and ``id`` (the rest are the env constructor's)
+MAKE_ENV_OPTIONS = ("max_episode_steps", "action_repeat")
+
+
+def make_env_fields(horizon: tuple | None = None) -> list:
+    """The node fields of :data:`MAKE_ENV_OPTIONS`: ``horizon`` (a ``max_episode_steps`` field; default None) and ``action_repeat`` (1)."""
+    return [horizon or ("max_episode_steps", Optional[int], dataclasses.field(default=None)),
+            ("action_repeat", int, dataclasses.field(default=1))]
+
+
 def plugin_env_node(name: str, obj: Any = None) -> Any:
     """The node of an env plugin: :func:`ibrl.experiment.build.make_env` with the plugin's name as ``id``.
 
@@ -200,12 +210,10 @@ def plugin_env_node(name: str, obj: Any = None) -> Any:
     the built-in envs.
     """
     fields = [("_target_", str, dataclasses.field(default="ibrl.experiment.build.make_env")),
-              ("id", str, dataclasses.field(default=name)),
-              ("max_episode_steps", Optional[int], dataclasses.field(default=None)),
-              ("action_repeat", int, dataclasses.field(default=1))]
+              ("id", str, dataclasses.field(default=name))] + make_env_fields()
     if obj is not None:
         own = dataclasses.fields(node_for(obj, "env", name))
-        fields += [(f.name, f.type, f) for f in own if f.name not in ("_target_", "id", "max_episode_steps", "action_repeat")]
+        fields += [(f.name, f.type, f) for f in own if f.name not in ("_target_", "id", *MAKE_ENV_OPTIONS)]
     return dataclasses.make_dataclass(f"Plugin_env_{name}".replace("-", "_"), fields)
 
 

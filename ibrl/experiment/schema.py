@@ -48,7 +48,7 @@ from hydra.utils import get_object
 from omegaconf import MISSING, OmegaConf
 
 from ibrl.core.errors import ConfigError
-from ibrl.experiment.plugins import Part, node_for, target_of, value_field
+from ibrl.experiment.plugins import MAKE_ENV_OPTIONS, Part, make_env_fields, node_for, target_of, value_field
 
 # ------------------------------------------------------------- arbiter
 
@@ -212,10 +212,8 @@ def env_node(name: str, env_id: str | None) -> type:
     """
     fields: list = [("_target_", str, field(default="ibrl.experiment.build.make_env")),
                     ("id", str, field(default=MISSING if env_id is None else env_id))]
-    horizon = ("max_episode_steps", Optional[int], field(default=None))
-    repeat = [("action_repeat", int, field(default=1))]  # make_env's own: each action held this many env steps
     if env_id is None:
-        return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon] + repeat)
+        return dataclasses.make_dataclass(f"Env_{name}", fields + make_env_fields())
     import gymnasium
     from gymnasium.envs.registration import load_env_creator
 
@@ -224,13 +222,14 @@ def env_node(name: str, env_id: str | None) -> type:
     spec = gymnasium.spec(env_id)
     creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
     own = [f for f in dataclasses.fields(node_for(creator, "env", name, skip=set(spec.kwargs))) if f.name != "_target_"]
+    horizon = None  # make_env_fields' own (None) unless the env or its spec gives one
     for f in own:
         if f.name == "max_episode_steps":  # the env's own horizon default
             horizon = (f.name, f.type, _copy_default(f))
     if spec.max_episode_steps is not None:  # the registration's TimeLimit: what make_env gives without one
         horizon = ("max_episode_steps", Optional[int], field(default=int(spec.max_episode_steps)))
-    rest = [(f.name, f.type, _copy_default(f)) for f in own if f.name not in ("max_episode_steps", "action_repeat")]
-    return dataclasses.make_dataclass(f"Env_{name}", fields + [horizon] + repeat + rest)
+    rest = [(f.name, f.type, _copy_default(f)) for f in own if f.name not in MAKE_ENV_OPTIONS]
+    return dataclasses.make_dataclass(f"Env_{name}", fields + make_env_fields(horizon) + rest)
 
 
 def _copy_default(f: dataclasses.Field) -> dataclasses.Field:
