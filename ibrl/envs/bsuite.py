@@ -75,6 +75,7 @@ from gymnasium import spaces
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ObservationError, ResetNeeded
 from ibrl.core.evaluation import EvalEpisode, register_env_figures
+from ibrl.envs.replay import EpisodeRecord, replay_episode
 
 __all__ = ["BsuiteMemoryChain", "MemoryChainFigures", "encode_observation", "decode_observation",
            "TIME", "QUERY", "CONTEXT"]
@@ -146,21 +147,24 @@ class BsuiteMemoryChain(gym.Env):
         self.action_space = spaces.Discrete(2)
         self._steps = 0
         self._ready = False
+        self._record = EpisodeRecord()
 
     def _true_state(self) -> tuple[int, ...]:
         # the episode's hidden draws, read from the package env (it keeps them as attributes only)
         return (self._steps, int(self.chain._query), *(int(b) for b in self.chain._context))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None and not 0 <= int(seed) < 2**32:
+            raise ConfigError(f"bsuite memory chain: seed must be in [0, 2**32), got {seed}")
+        self._record.begin(seed, options, self.chain._rng.get_state())
         super().reset(seed=seed)
         if seed is not None:
-            if not 0 <= int(seed) < 2**32:
-                raise ConfigError(f"bsuite memory chain: seed must be in [0, 2**32), got {seed}")
             self.chain = self._make(int(seed))
         timestep = self.chain.reset()
         self._steps = 0
         self._ready = True
         obs = encode_observation(timestep.observation, self.memory_length, self.num_bits)
+        self._record.observe(obs)
         return obs, {"true_state": self._true_state()}
 
     def step(self, action):
@@ -182,7 +186,21 @@ class BsuiteMemoryChain(gym.Env):
         if terminated:
             self._ready = False
             info["correct"] = bool(timestep.reward > 0)
+        self._record.act(a, obs)
         return obs, float(timestep.reward), terminated, False, info
+
+    # --------------------------------------------------------------- resume
+    def get_dynamic_state(self) -> dict:
+        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): bsuite's env is not plain data.
+
+        The generator recorded is the package env's own ``RandomState``,
+        which draws the context and the query at each reset.
+        """
+        return self._record.as_state()
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
+        replay_episode(self, state, self.chain._rng.set_state)
 
 
 class MemoryChainFigures:

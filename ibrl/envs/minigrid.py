@@ -73,6 +73,7 @@ from gymnasium import spaces
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ObservationError, ResetNeeded
 from ibrl.core.evaluation import EvalEpisode, register_env_figures
+from ibrl.envs.replay import EpisodeRecord, replay_episode
 
 __all__ = ["MiniGridEgocentric", "MiniGridFigures", "encode_view", "decode_view", "N_CELL_CODES", "DIRECTION", "DEFAULT_ACTIONS"]
 
@@ -166,6 +167,7 @@ class MiniGridEgocentric(gym.Env):
         self.action_space = spaces.Discrete(len(self._minigrid_actions))
         self._mission: str | None = None
         self._ready = False
+        self._record = EpisodeRecord()
 
     def _observe(self, obs: dict, info: dict) -> tuple[np.ndarray, dict]:
         grid_env = self.minigrid.unwrapped
@@ -175,6 +177,7 @@ class MiniGridEgocentric(gym.Env):
             {**info, "true_state": (int(pos[0]), int(pos[1]), int(grid_env.agent_dir), layout)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._record.begin(seed, options, self.minigrid.unwrapped.np_random)
         super().reset(seed=seed)
         obs, info = self.minigrid.reset(seed=seed, options=options)
         if self._mission is None:
@@ -183,7 +186,9 @@ class MiniGridEgocentric(gym.Env):
             raise ObservationError(f"env.task={self.task}: the mission changed from {self._mission!r} to "
                                    f"{obs['mission']!r}; ibrl.envs.minigrid drops the mission, so it must be fixed")
         self._ready = True
-        return self._observe(obs, info)
+        features, info = self._observe(obs, info)
+        self._record.observe(features)
+        return features, info
 
     def step(self, action):
         if isinstance(action, np.ndarray) and action.shape == ():
@@ -202,7 +207,25 @@ class MiniGridEgocentric(gym.Env):
         if terminated or truncated:
             self._ready = False
         features, info = self._observe(obs, info)
+        self._record.act(k, features)
         return features, float(reward), bool(terminated), bool(truncated), info
+
+    # --------------------------------------------------------------- resume
+    def get_dynamic_state(self) -> dict:
+        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): MiniGrid's grid is not plain data.
+
+        The generator recorded is the MiniGrid env's ``np_random``, which lays
+        out each episode's grid.
+        """
+        return self._record.as_state()
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
+
+        def set_generator(generator) -> None:
+            self.minigrid.unwrapped.np_random = generator
+
+        replay_episode(self, state, set_generator)
 
     def render(self):
         return self.minigrid.render()

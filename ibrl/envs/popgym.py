@@ -16,12 +16,18 @@ POPGym's own env class for the task and wraps it:
    ``obs_requires_prev_action`` (:data:`NEEDS_PREVIOUS_ACTION`) are those
    whose observation means nothing without the action (Battleship's
    hit/miss, MineSweeper's count, the bandit's payout);
-2. actions made ``Discrete`` (:func:`ibrl.envs.wrappers.discrete_actions`):
+2. :class:`ibrl.envs.replay.EpisodeReplay` around those, so that a run
+   checkpoint resumes a POPGym episode exactly although POPGym's decks and
+   mazes cannot go into a state file: the checkpoint keeps the episode's
+   start and actions, and resuming replays them.  The Labyrinths draw their
+   mazes from Python's and numpy's global generators (mazelib's), so for
+   them those are recorded too;
+3. actions made ``Discrete`` (:func:`ibrl.envs.wrappers.discrete_actions`):
    Battleship's and MineSweeper's ``MultiDiscrete([n, n])`` board cell
    flattened row-major (cell ``(r, c)`` is action ``n * r + c``); the
    pendulums' ``Box(-2, 2)`` torque cut into ``action_levels`` evenly
    spaced values (default 5: -2, -1, 0, 1, 2);
-3. with ``max_episode_steps``, gymnasium's ``TimeLimit``.  POPGym's
+4. with ``max_episode_steps``, gymnasium's ``TimeLimit``.  POPGym's
    episodes end by themselves (:data:`TASKS` gives each one's length), so
    the default is none.
 
@@ -175,6 +181,9 @@ def make_popgym_env(task: str = "RepeatPreviousEasy", previous_action: bool = Fa
         from popgym.wrappers import PreviousAction
 
         env = PreviousAction(env)
+    from ibrl.envs.replay import EpisodeReplay
+
+    env = EpisodeReplay(env, _maze_generators, _set_maze_generators) if spec.needs_mazelib else EpisodeReplay(env)
     from ibrl.envs.wrappers import discrete_actions
 
     env = discrete_actions(env, box_levels=action_levels)
@@ -183,6 +192,25 @@ def make_popgym_env(task: str = "RepeatPreviousEasy", previous_action: bool = Fa
             raise ConfigError(f"max_episode_steps must be an int >= 1, got {max_episode_steps!r}")
         env = gym.wrappers.TimeLimit(env, max_episode_steps=max_episode_steps)
     return env
+
+
+def _maze_generators(env: gym.Env) -> dict:
+    """A Labyrinth's generators: its ``np_random``, and the global ones mazelib draws its mazes from."""
+    import random
+
+    import numpy as np
+
+    return {"np_random": env.unwrapped.np_random, "random": random.getstate(), "numpy": np.random.get_state()}
+
+
+def _set_maze_generators(env: gym.Env, state: dict) -> None:
+    import random
+
+    import numpy as np
+
+    env.unwrapped.np_random = state["np_random"]
+    random.setstate(state["random"])
+    np.random.set_state(state["numpy"])
 
 
 class POPGymFigures:

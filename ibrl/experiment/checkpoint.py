@@ -21,8 +21,11 @@ env's model (a parsed ``.POMDP`` file, the Khepera room) is never stored.
 The env's dynamic state, layer by layer from the outermost wrapper in:
 
 * a layer whose class defines ``get_dynamic_state() -> state tree`` and
-  ``set_dynamic_state(state)`` (the Khepera room, the ``.POMDP`` env) gives
-  that: its facts stay in its module;
+  ``set_dynamic_state(state)`` (the Khepera room, the ``.POMDP`` env, and
+  the envs rebuilt by replaying their episode, :mod:`ibrl.envs.replay`:
+  POPGym's tasks, bsuite's memory chain, MiniGrid) gives that, and holds the
+  layers beneath it too (none of them is stored): its facts stay in its
+  module;
 * any other layer (gymnasium's wrappers, a plain-data env such as the
   classic-control ones) gives its attributes, less what its constructor
   built (the wrapped env, the spec, the constructor's kwargs), if they are
@@ -81,7 +84,7 @@ def env_state(env: Any) -> dict:
     for layer in _layers(env):
         if _defines(layer, "get_dynamic_state") and _defines(layer, "set_dynamic_state"):
             layers.append({"kind": "dynamic", "class": type(layer).__name__, "state": layer.get_dynamic_state()})
-            continue
+            break  # it holds the layers beneath it (a replay rebuilds them)
         attrs = {k: v for k, v in vars(layer).items() if k not in CONSTRUCTION_ATTRS}
         try:
             state_io.encode(attrs, f"env.{type(layer).__name__}")
@@ -107,9 +110,11 @@ def restore_env(env: Any, state: dict) -> bool:
 
     if state["exact"]:
         layers = _layers(env)
-        names = [type(layer).__name__ for layer in layers]
         stored = [entry["class"] for entry in state["layers"]]
-        if names != stored:
+        names = [type(layer).__name__ for layer in layers[:len(stored)]]
+        holds_rest = bool(state["layers"]) and state["layers"][-1]["kind"] == "dynamic"
+        if names != stored or (len(layers) != len(stored) and not holds_rest):
+            names = [type(layer).__name__ for layer in layers]
             raise ChainFormatError(f"the checkpoint's env has the layers {stored}, the rebuilt env {names}")
         for layer, entry in zip(layers, state["layers"]):
             if entry["kind"] == "dynamic":
