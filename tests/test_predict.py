@@ -79,7 +79,7 @@ def test_a_predict_loop_gives_what_evaluate_gives(env_id, steps, name, seed):
     assert_untouched(agent, before)
     looped = predict_loop(agent, env, 8, 100 + seed, 60)
     assert_untouched(agent, before)
-    assert looped == [sum(ep.rewards) for ep in evaluation.episodes]
+    assert looped == [ep.ret for ep in evaluation.episodes]
     # and the aliasing diagnostics read the rollout's own neighbourhoods (the .POMDP envs expose true states)
     assert 0.0 < evaluation.figures["neighbour_purity"] <= 1.0
 
@@ -95,7 +95,7 @@ def test_every_agent_rolls_out_as_evaluate_does_and_stays_untouched(name, params
     before = fingerprint(agent)
     evaluation = ibrl.evaluate(agent, env, 4, seed=7, max_steps=30, starts=False)
     looped = predict_loop(agent, env, 4, 7, 30)
-    assert looped == [sum(ep.rewards) for ep in evaluation.episodes]
+    assert looped == [ep.ret for ep in evaluation.episodes]
     assert predict_loop(agent, env, 2, 9, 20, deterministic=False) is not None  # the exploring policy rolls out too
     assert_untouched(agent, before)
 

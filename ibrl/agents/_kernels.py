@@ -102,14 +102,6 @@ def uniform_means(q, ids, bounds, capacity, fallback):
     return out
 
 
-def sequential_sum(values) -> float:
-    """``values`` added left to right from 0.0: the kernels' order on every Python (``sum`` of floats is compensated from 3.12)."""
-    total = 0.0
-    for v in values:
-        total += v
-    return total
-
-
 def _compile_kernels() -> None:
     """Run each kernel once on small inputs of the types the rules pass (then :data:`ENABLED`)."""
     global ENABLED
@@ -127,4 +119,4 @@ def _compile_kernels() -> None:
 KERNELS = Warmup("the agents' per-step kernels", _compile_kernels, announce=True)
 
 
-__all__ = ["ENABLED", "KERNELS", "nsm_update", "wnnm_update", "uniform_means", "sequential_sum"]
+__all__ = ["ENABLED", "KERNELS", "nsm_update", "wnnm_update", "uniform_means"]

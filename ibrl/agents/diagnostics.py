@@ -34,6 +34,7 @@ import numpy as np
 
 from ibrl.core.errors import ObservationError
 from ibrl.core.state_io import state_class
+from ibrl.core.sums import sequential_sum
 
 #: The ``info`` key an env's true hidden state comes under.
 TRUE_STATE_KEY = "true_state"
@@ -174,9 +175,9 @@ def neighbourhood_purity(ids_per_action: Sequence, scores_per_action: Sequence,
     known = [(state_of(i), s) for i, s in union.items()]
     known = [(st, s) for st, s in known if st is not None]
     distinct = len({st for st, _ in known})
-    total = sum(s for _, s in known)
+    total = sequential_sum(s for _, s in known)
     if current is None or not known or total <= 0:
         purity = math.nan
     else:
-        purity = sum(s for st, s in known if st == current) / total
+        purity = sequential_sum(s for st, s in known if st == current) / total
     return {"purity": float(purity), "distinct_states": int(distinct), "neighbours": int(len(union))}

@@ -10,6 +10,7 @@ from ibrl.agents import _kernels
 from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 from ibrl.core.protocols import Neighbourhood
+from ibrl.core.sums import sequential_sum
 
 
 #: the ``fallback`` that follows the values read: the largest estimate made from neighbours so far
@@ -51,7 +52,7 @@ class _MeanEstimator(Params):
                 return rows.mean(axis=0)
             # w.dot(rows): the same cblas_dgemv call as w @ rows (numpy's dot and matmul both pass a
             # C-contiguous (K, A) matrix as RowMajor/Trans), with less dispatch around it
-            return w.dot(rows) * (1.0 / sum(w.tolist()))
+            return w.dot(rows) * (1.0 / sequential_sum(w.tolist()))
         if not self.weighted and _kernels.ENABLED:
             ids, _, bounds = neighbourhood.flat()
             return _kernels.uniform_means(chain.q_buf, ids, bounds, chain.capacity or 0, fallback)
@@ -61,9 +62,9 @@ class _MeanEstimator(Params):
                 vals = chain.q_buf[:, a][chain.slot_of(ids)]
                 if self.weighted:
                     w = neighbourhood.scores[a]
-                    q[a] = float(w @ vals) / sum(w.tolist())
+                    q[a] = float(w @ vals) / sequential_sum(w.tolist())
                 else:
-                    q[a] = _kernels.sequential_sum(vals.tolist()) / ids.shape[0]  # the kernel's order
+                    q[a] = sequential_sum(vals.tolist()) / ids.shape[0]  # the kernel's order
         return np.array(q)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from ibrl.agents.policies import _SeededPolicy
 from ibrl.core.errors import ConfigError
 from ibrl.core.protocols import PolicyContext
+from ibrl.core.sums import sequential_sum
 
 
 def action_familiarity(context: PolicyContext, counted: bool = False) -> np.ndarray:
@@ -40,7 +41,7 @@ def action_familiarity(context: PolicyContext, counted: bool = False) -> np.ndar
     if not nb.pooled:
         if counted:
             return np.array([float(ids.shape[0]) for ids in nb.ids])
-        return np.array([float(sum(scores.tolist())) for scores in nb.scores])
+        return np.array([sequential_sum(scores.tolist()) for scores in nb.scores])
     ids, scores = nb.ids[0], nb.scores[0]
     if ids.shape[0] == 0:
         return np.zeros(n_actions)

@@ -23,6 +23,7 @@ from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
 from ibrl.core.protocols import Neighbourhood
 from ibrl.core.registry import UPDATES
+from ibrl.core.sums import sequential_sum
 
 
 def _check_rate(name: str, value: float) -> None:
@@ -82,7 +83,7 @@ class WNNMUpdate(UpdateRuleBase):
         if self.weights == "max":
             return self.alpha / max(listed)
         if self.weights == "sum":
-            return self.alpha / _kernels.sequential_sum(listed)  # the kernel's order
+            return self.alpha / sequential_sum(listed)  # the kernel's order
         if self.alpha * max(listed) > 1.0:
             # one message per alpha, so the default filter shows it once, not every step
             warnings.warn(

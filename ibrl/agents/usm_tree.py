@@ -57,6 +57,7 @@ import numpy as np
 
 from ibrl.agents.usm_ks import leaf_tests, screen
 from ibrl.core.state_io import state_class
+from ibrl.core.sums import sequential_sum
 
 #: Node kinds.
 INTERNAL, LEAF, FRINGE, DEAD = 0, 1, 2, 3
@@ -279,7 +280,7 @@ class UtileSuffixTree:
             self.q[leaf][action] = self.initial_q
             return
         value = self.value
-        future = sum([c * value[s] for s, c in self.successors[leaf][action].items()])
+        future = sequential_sum([c * value[s] for s, c in self.successors[leaf][action].items()])
         self.q[leaf][action] = (self.reward_sum[leaf][action] + self.gamma * future) / n
 
     def _refresh(self, leaf: int) -> None:
@@ -333,7 +334,7 @@ class UtileSuffixTree:
             if n == 0:
                 q[leaf][action] = initial_q
             else:
-                future = sum([c * value[s] for s, c in successors[leaf][action].items()])
+                future = sequential_sum([c * value[s] for s, c in successors[leaf][action].items()])
                 q[leaf][action] = (reward_sum[leaf][action] + gamma * future) / n
             new = max(q[leaf])
             value[leaf] = new

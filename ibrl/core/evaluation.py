@@ -17,6 +17,7 @@ from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence, runtime
 import numpy as np
 
 from ibrl.core.arbiter import LEARNER
+from ibrl.core.sums import sequential_sum
 
 
 @dataclass
@@ -41,7 +42,7 @@ class EvalEpisode:
     @property
     def ret(self) -> float:
         """The undiscounted return (sum of the env's rewards)."""
-        return float(sum(self.rewards))
+        return float(sequential_sum(self.rewards))
 
     @property
     def length(self) -> int:

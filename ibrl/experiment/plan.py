@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 
 from ibrl.core.errors import ConfigError
+from ibrl.core.sums import sequential_sum
 from ibrl.experiment.errors import OneLineArgumentParser, run_reporting_user_errors
 
 
@@ -55,7 +56,7 @@ def plan_figures(paths, radius: float) -> dict:
         out[f"steps_to_reach_{k}"] = path.steps_to_within(radius)
         out[f"dark_steps_{k}"] = path.dark_steps
         out[f"reflex_activations_{k}"] = sum(path.overridden)
-    out["final_distance_mm_mean"] = sum(p.final_distance for p in paths) / len(paths)
+    out["final_distance_mm_mean"] = sequential_sum(p.final_distance for p in paths) / len(paths)
     out["starts_reached"] = sum(1 for p in paths if p.final_distance <= radius)
     return out
 

@@ -20,6 +20,7 @@ from typing import Any, Sequence
 
 from ibrl.core.errors import ConfigError
 from ibrl.core.params import Params
+from ibrl.core.sums import sequential_sum
 from ibrl.envs.khepera.env import FORWARD, TURN_LEFT, TURN_RIGHT
 
 
@@ -100,8 +101,8 @@ class ReflexAvoidance(Params):
         prox = _reading(info, "proximity", self._n)
         if prox is None or not self.fires(prox):
             return None
-        left = sum(prox[i] for i in self._left)
-        right = sum(prox[i] for i in self._right)
+        left = sequential_sum(prox[i] for i in self._left)
+        right = sequential_sum(prox[i] for i in self._right)
         return self.right_action if left > right else self.left_action
 
 

@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ibrl.core.sums import sequential_sum
 from ibrl.envs.khepera.layout import RoomLayout
 
 _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
@@ -37,7 +38,7 @@ def reward_map(layout: RoomLayout, falloff: float = 300.0, cell: float = 10.0) -
             x = (i + 0.5) * cell
             if layout.pose_problem(x, y) is None:
                 out[j, i] = max(
-                    sum(sensors.light_intensity(x, y, o)[s] for s in FRONT_SENSORS) / len(FRONT_SENSORS) for o in range(4)
+                    sequential_sum(sensors.light_intensity(x, y, o)[s] for s in FRONT_SENSORS) / len(FRONT_SENSORS) for o in range(4)
                 )
     return out
 
