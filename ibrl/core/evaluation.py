@@ -99,8 +99,8 @@ def aggregate_neighbourhood(per_episode: Iterable[Sequence[Mapping[str, Any]]]) 
     if not purities:
         return {}
     return {
-        "neighbour_purity": sum(purities) / len(purities),
-        "neighbour_distinct_states": sum(distinct) / len(distinct),
+        "neighbour_purity": sequential_sum(purities) / len(purities),
+        "neighbour_distinct_states": sequential_sum(distinct) / len(distinct),
     }
 
 

@@ -36,6 +36,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables import _runs  # noqa: E402  (the sweep reader of the other tables)
 
+from ibrl.core.sums import sequential_sum  # noqa: E402
 from ibrl.experiment.report import summarise  # noqa: E402
 
 #: half the last decimal the baseline's CSV keeps (``normalised_return_mean`` is written with 4)
@@ -87,13 +88,13 @@ def compare(sweep: Path, baseline: Path, settings: str, steps: list[int],
                 lines.append(f"| {task} | {label} | – | – | "
                              f"{_cell(list(theirs.values())) if theirs else '–'} | – | {have} |")
                 continue
-            means = {agent: sum(agents_of[task][agent][s][step] for s in covered) / len(covered)
+            means = {agent: sequential_sum(agents_of[task][agent][s][step] for s in covered) / len(covered)
                      for agent, ran in ours.items() if set(covered) <= ran}
             best = max(sorted(means), key=lambda a: means[a])
             ibrl = [agents_of[task][best][s][step] for s in covered]
             deep = [theirs[s] for s in covered]
             # the CSV keeps 4 decimals: equal to that precision is equal (never-escaping Labyrinth runs, -0.999 both)
-            above = sum(ibrl) / len(ibrl) >= sum(deep) / len(deep) - CSV_PRECISION
+            above = sequential_sum(ibrl) / len(ibrl) >= sequential_sum(deep) / len(deep) - CSV_PRECISION
             verdicts[step].append(above)
             ours_s, theirs_s = summarise(ibrl), summarise(deep)
             # nan (one seed) compares False: a single seed is never clearly above

@@ -21,6 +21,8 @@ import importlib.util
 import sys
 from pathlib import Path
 
+from ibrl.core.sums import sequential_sum
+
 HERE = Path(__file__).resolve().parent
 _spec = importlib.util.spec_from_file_location("deep_baseline", HERE.parents[2] / "benchmarks" / "deep_baseline.py")
 deep = importlib.util.module_from_spec(_spec)
@@ -48,7 +50,7 @@ def pick(rows: list[dict[str, str]], names: list[str]) -> dict[str, tuple[float,
     at = {name: {(r["task"], r["seed"]): float(r["normalised_return_mean"]) for r in rows
                  if r["settings"] == name and int(r["budget"]) == BUDGETS[-1]} for name in names}
     common = set.intersection(*(set(v) for v in at.values())) if at else set()
-    return {name: (sum(at[name][k] for k in common) / len(common), len(common)) for name in names if common}
+    return {name: (sequential_sum(at[name][k] for k in common) / len(common), len(common)) for name in names if common}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import yaml
 
+from ibrl.core.sums import sequential_sum
 from ibrl.experiment.report import summarise
 
 KEY = "normalised_return_mean"
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
     groups = _runs(args.sweep)
     if args.plots is not None:
         _plot(groups, args.plots)
-    chance = {task: sum(c[max(c)] for c in seeds.values()) / len(seeds)
+    chance = {task: sequential_sum(c[max(c)] for c in seeds.values()) / len(seeds)
               for (task, agent), seeds in groups.items() if agent == "random"}
     last = args.steps[-1]
     head = ["task", "agent", *(f"{s:,} steps" for s in args.steps), ">= 0.9 at " + f"{last:,}", "steps to 0.9",
