@@ -70,7 +70,9 @@ class EpisodeRecord:
     ``start`` is None before the first reset, else ``{"seed", "options",
     "generators"}`` (a copy of the generators' state taken just before the
     reset: whatever the env's ``get_generators`` returned); ``actions`` the
-    actions taken since, in order; ``last`` the last observation returned.
+    actions taken since, in order; ``last`` the last observation returned
+    (held, not copied: an env that reuses its observation buffer holds the
+    last one there too).
     """
 
     def __init__(self) -> None:
@@ -86,8 +88,8 @@ class EpisodeRecord:
         self.last = None
 
     def observe(self, obs: Any) -> None:
-        """The observation the env returned last (the replay must end on it)."""
-        self.last = copy.deepcopy(obs)
+        """The observation the env returned last (the replay must end on it; copied only by :meth:`as_state`)."""
+        self.last = obs
 
     def act(self, action: Any, obs: Any) -> None:
         """``action`` was taken and gave ``obs``."""
@@ -96,7 +98,7 @@ class EpisodeRecord:
 
     def as_state(self) -> dict:
         """A state tree of the record (what ``get_dynamic_state`` returns)."""
-        return {"start": self.start, "actions": list(self.actions), "last": self.last}
+        return {"start": self.start, "actions": list(self.actions), "last": copy.deepcopy(self.last)}
 
 
 def replay_episode(env: gym.Env, state: dict, set_generators: Callable[[Any], None]) -> None:
