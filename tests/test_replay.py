@@ -20,7 +20,13 @@ from ibrl.envs.replay import EpisodeReplay
 from ibrl.experiment import checkpoint as ckpt
 from ibrl.experiment.build import make_env
 
-popgym = pytest.importorskip("popgym")  # the benchmarks extra (CI installs it)
+#: the package each env id needs (the benchmarks extra, which CI installs; highway-env is a dependency)
+PACKAGES = {"ibrl/POPGym-v0": "popgym", "ibrl/BsuiteMemoryChain-v0": "bsuite", "ibrl/MiniGrid-v0": "minigrid"}
+
+
+def needs(env_id: str) -> None:
+    if env_id in PACKAGES:
+        pytest.importorskip(PACKAGES[env_id])
 
 ENVS = {
     "RepeatPrevious (a deck)": ("ibrl/POPGym-v0", {"task": "RepeatPreviousEasy"}),
@@ -35,7 +41,17 @@ ENVS = {
                                                               "max_episode_steps": 30}),
     "bsuite memory chain": ("ibrl/BsuiteMemoryChain-v0", {"memory_length": 5, "num_bits": 2}),
     "MiniGrid Memory": ("ibrl/MiniGrid-v0", {"task": "MiniGrid-MemoryS7-v0", "max_steps": 40}),
+    "highway-env": ("ibrl/Highway-v0", {"duration": 15}),
 }
+
+
+@pytest.fixture(autouse=True)
+def _global_generators_kept():
+    """These tests set Python's and numpy's global generators (a Labyrinth draws from them): put them back after."""
+    saved = random.getstate(), np.random.get_state()
+    yield
+    random.setstate(saved[0])
+    np.random.set_state(saved[1])
 
 
 def through_a_file(tree, tmp_path):
@@ -75,9 +91,10 @@ def set_global_generators(state) -> None:
 
 @pytest.mark.parametrize("name", list(ENVS))
 def test_a_checkpoint_taken_anywhere_continues_the_env_bit_for_bit(name, tmp_path):
+    env_id, kwargs = ENVS[name]
+    needs(env_id)
     if "Labyrinth" in name:
         pytest.importorskip("mazelib")
-    env_id, kwargs = ENVS[name]
     env = make_env(env_id, **kwargs)
     env.reset(seed=7)
     env.action_space.seed(7)
@@ -102,6 +119,7 @@ def test_a_checkpoint_taken_anywhere_continues_the_env_bit_for_bit(name, tmp_pat
 
 
 def test_the_checkpoint_stores_no_layer_beneath_the_replay(tmp_path):
+    needs("ibrl/POPGym-v0")
     env = make_env("ibrl/POPGym-v0", task="RepeatPreviousEasy")
     env.reset(seed=0)
     env.step(1)
@@ -129,18 +147,22 @@ class GlobalRandomEnv(gym.Env):
 
 
 def test_a_replay_that_does_not_reproduce_the_episode_raises_instead_of_continuing_elsewhere(tmp_path):
+    first, other = random.Random(1), random.Random(2)
+    assert [first.randrange(1000) for _ in range(4)][-1] != [other.randrange(1000) for _ in range(4)][-1]
+    random.seed(1)
     env = EpisodeReplay(GlobalRandomEnv())
     env.reset(seed=0)
     for _ in range(3):
         env.step(0)
     state = through_a_file(env.get_dynamic_state(), tmp_path)
-    random.seed(12345)  # the global generator is elsewhere now, as in a resumed process
+    random.seed(2)  # the global generator is elsewhere now, as in a resumed process
     with pytest.raises(ChainFormatError, match=r"GlobalRandomEnv: replaying the checkpoint's episode \(3 actions\) "
                                                r"did not end on its last observation"):
         EpisodeReplay(GlobalRandomEnv()).set_dynamic_state(state)
 
 
 def test_a_record_taken_before_the_first_reset_restores_to_a_fresh_env(tmp_path):
+    needs("ibrl/BsuiteMemoryChain-v0")
     env = make_env("ibrl/BsuiteMemoryChain-v0")
     state = through_a_file(ckpt.env_state(env), tmp_path)
     fresh = make_env("ibrl/BsuiteMemoryChain-v0")
@@ -150,9 +172,10 @@ def test_a_record_taken_before_the_first_reset_restores_to_a_fresh_env(tmp_path)
 
 # ------------------------------------------------------------ a run stopped and resumed
 RUNS = {
-    "POPGym CountRecall": ["env=popgym", "env.task=CountRecallEasy"],
-    "bsuite memory_len": ["env=bsuite_memory_len", "env.memory_length=4"],
-    "MiniGrid Memory": ["env=minigrid_memory", "env.max_steps=30"],
+    "POPGym CountRecall": ("ibrl/POPGym-v0", ["env=popgym", "env.task=CountRecallEasy"]),
+    "bsuite memory_len": ("ibrl/BsuiteMemoryChain-v0", ["env=bsuite_memory_len", "env.memory_length=4"]),
+    "MiniGrid Memory": ("ibrl/MiniGrid-v0", ["env=minigrid_memory", "env.max_steps=30"]),
+    "highway-env, with its reflex": ("ibrl/Highway-v0", ["env=highway", "env.duration=20", "arbiter=highway_reflex"]),
 }
 
 
@@ -171,7 +194,9 @@ def test_a_run_stopped_inside_an_episode_and_resumed_equals_the_run_in_one_go(na
             return compose("config", overrides=["train.progress=false", "train.log_interval=0",
                                                 "output.plots=false", *overrides])
 
-    over = [*RUNS[name], "agent=nsm", "arbiter=none", "train.steps=300", "train.eval_interval=150",
+    env_id, env_overrides = RUNS[name]
+    needs(env_id)
+    over = ["arbiter=none", *env_overrides, "agent=nsm", "train.steps=300", "train.eval_interval=150",
             "eval.episodes=3", "seed=5"]
     whole = run(cfg(*over), tmp_path / "whole")
     assert run(cfg(*over, "train.stop_at=163"), tmp_path / "split") is None

@@ -103,6 +103,7 @@ from gymnasium import spaces
 
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded
+from ibrl.envs.replay import EpisodeRecord, replay_episode
 
 __all__ = [
     "DiscreteHighwayEnv", "InvalidActionError", "ACTION_NAMES",
@@ -204,6 +205,7 @@ class DiscreteHighwayEnv(gym.Env):
         self.action_space = spaces.Discrete(5)
         self._steps = 0
         self._ready = False
+        self._record = EpisodeRecord()
 
     # -- the mapping -------------------------------------------------------------------
     def _features(self, grid: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -234,12 +236,14 @@ class DiscreteHighwayEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._record.begin(seed, options, self.highway.np_random)
         super().reset(seed=seed)
         grid, hw_info = self.highway.reset(seed=seed, options=options)
         hw_info["action"] = None
         self._steps = 0
         self._ready = True
         obs, extra = self._features(grid)
+        self._record.observe(obs)
         return obs, self._info(hw_info, extra)
 
     def step(self, action):
@@ -251,7 +255,25 @@ class DiscreteHighwayEnv(gym.Env):
         truncated = bool(truncated) or self._steps >= self.duration
         terminated = bool(terminated)
         obs, extra = self._features(grid)
+        self._record.act(a, obs)
         return obs, float(reward), terminated, truncated and not terminated, self._info(hw_info, extra)
+
+    # -- resume ----------------------------------------------------------------------------
+    def get_dynamic_state(self) -> dict:
+        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): highway-env's road is not plain data.
+
+        The generator recorded is highway-env's ``np_random``, from which it
+        places and drives the other vehicles.
+        """
+        return self._record.as_state()
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
+
+        def set_generator(generator) -> None:
+            self.highway.np_random = generator
+
+        replay_episode(self, state, set_generator)
 
     def render(self):
         if self.render_mode is None:

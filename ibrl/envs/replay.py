@@ -1,7 +1,7 @@
 """Checkpointing an env by replay: how its episode began, and the actions since.
 
 Some envs hold objects a state file cannot (POPGym's card decks and mazes,
-bsuite's ``dm_env``, MiniGrid's grid of objects), so a run checkpoint
+bsuite's ``dm_env``, MiniGrid's grid of objects, highway-env's road), so a run checkpoint
 cannot store their attributes.  Their state at any step is still a function
 of the random generators they draw from when the episode is reset, of
 ``reset``'s ``seed`` and ``options``, and of the actions taken since: what
@@ -16,7 +16,8 @@ Two ways to use it:
 * an env class of ibrl's records in its own ``reset`` and ``step`` and
   defines ``get_dynamic_state`` / ``set_dynamic_state`` through a record
   (:class:`ibrl.envs.bsuite.BsuiteMemoryChain`,
-  :class:`ibrl.envs.minigrid.MiniGridEgocentric`);
+  :class:`ibrl.envs.minigrid.MiniGridEgocentric`,
+  :class:`ibrl.envs.highway.DiscreteHighwayEnv`);
 * an env class of a package's is wrapped in :class:`EpisodeReplay`, which
   records around it (POPGym's tasks, :func:`ibrl.envs.popgym.make_popgym_env`).
 

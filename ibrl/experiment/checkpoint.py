@@ -23,17 +23,17 @@ The env's dynamic state, layer by layer from the outermost wrapper in:
 * a layer whose class defines ``get_dynamic_state() -> state tree`` and
   ``set_dynamic_state(state)`` (the Khepera room, the ``.POMDP`` env, and
   the envs rebuilt by replaying their episode, :mod:`ibrl.envs.replay`:
-  POPGym's tasks, bsuite's memory chain, MiniGrid) gives that, and holds the
-  layers beneath it too (none of them is stored): its facts stay in its
-  module;
+  POPGym's tasks, bsuite's memory chain, MiniGrid, highway-env) gives
+  that, and holds the layers beneath it too (none of them is stored): its
+  facts stay in its module;
 * any other layer (gymnasium's wrappers, a plain-data env such as the
   classic-control ones) gives its attributes, less what its constructor
   built (the wrapped env, the spec, the constructor's kwargs), if they are
   all data a state file can hold;
-* if one layer holds something else (a simulator handle, highway-env's
-  road), the env cannot be restored exactly: the checkpoint keeps only its
-  ``np_random`` state, and a resumed run starts a fresh episode with that
-  generator (a warning says so, once per run).
+* if one layer holds something else (a simulator handle), the env cannot
+  be restored exactly: the checkpoint keeps only its ``np_random`` state,
+  and a resumed run starts a fresh episode with that generator (a warning
+  says so, once per run).
 
 The action space's generator (the loop seeds it) travels in every case.
 """
