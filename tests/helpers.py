@@ -109,3 +109,22 @@ O: listen
 O: open uniform
 R: listen : * : * : * -1.0
 """
+
+
+def same(a, b) -> bool:
+    """Whether two env outputs are equal bit for bit: arrays by dtype, shape and bytes; containers item by item."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return isinstance(b, (tuple, list)) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    return type(a) is type(b) and a == b
+
+
+def through_a_file(tree, tmp_path):
+    """``tree`` saved as a state file and loaded back (what a checkpoint does to it)."""
+    from ibrl.core.persistence import load_state, save_state
+
+    save_state(tmp_path / "state", tree, kind="test")
+    return load_state(tmp_path / "state", kind="test")[0]

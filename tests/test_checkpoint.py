@@ -11,11 +11,12 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 
 from ibrl.core.errors import ChainFormatError
-from ibrl.core.persistence import load_state, save_chain, save_state
+from ibrl.core.persistence import save_chain, save_state
 from ibrl.experiment import checkpoint as ckpt
 from ibrl.experiment.app import execute
 from ibrl.experiment.run import run
 from ibrl.experiment.training import TIMING_KEYS
+from tests.helpers import same, through_a_file
 
 
 def make_cfg(*overrides):
@@ -104,21 +105,6 @@ def test_an_env_holding_a_foreign_object_keeps_its_rng_state_and_resumes_at_an_e
 
 
 # ------------------------------------------------------------ env dynamic state
-def same(a, b) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and a.tobytes() == b.tobytes()
-    return type(a) is type(b) and a == b
-
-
-def through_a_file(tree, tmp_path):
-    save_state(tmp_path / "state", tree, kind="test")
-    return load_state(tmp_path / "state", kind="test")[0]
-
-
 def continues_bit_for_bit(make, actions, tmp_path, every: int, ahead: int = 12) -> int:
     """Snapshot ``make()``'s dynamic state every ``every`` steps, restore it into a fresh env, compare ``ahead`` steps.
 

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from ibrl.core.errors import ChainFormatError
-from ibrl.core.persistence import load_state, save_state
 from ibrl.envs.replay import EpisodeReplay
 from ibrl.experiment import checkpoint as ckpt
 from ibrl.experiment.build import make_env
+from tests.helpers import same, through_a_file
 
 #: the package each env id needs (the benchmarks extra, which CI installs; highway-env is a dependency)
 PACKAGES = {"ibrl/POPGym-v0": "popgym", "ibrl/BsuiteMemoryChain-v0": "bsuite", "ibrl/MiniGrid-v0": "minigrid"}
@@ -52,21 +52,6 @@ def _global_generators_kept():
     yield
     random.setstate(saved[0])
     np.random.set_state(saved[1])
-
-
-def through_a_file(tree, tmp_path):
-    save_state(tmp_path / "state", tree, kind="test")
-    return load_state(tmp_path / "state", kind="test")[0]
-
-
-def same(a, b) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    return type(a) is type(b) and a == b
 
 
 def play(env, actions):
