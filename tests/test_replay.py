@@ -100,6 +100,7 @@ def test_a_checkpoint_taken_anywhere_continues_the_env_bit_for_bit(name, tmp_pat
         compared += 1
         resets += sum(1 for x in original if isinstance(x[0], str))
         play(env, actions[t + 25:t + 25 + 15])  # move on, across episode ends
+        random.random(), np.random.random()  # other code draws from the global generators: the replay must not redo it
     assert compared == 7 and resets >= 1  # the compared steps crossed an episode end at least once
 
 

@@ -10,6 +10,10 @@ gymnasium's seeding contract promises.  :class:`EpisodeRecord` keeps those
 :func:`replay_episode` rebuilds the env from them: it restores the
 generators, resets and plays the actions again, so the env continues as if
 it had never stopped (the Khepera room does the same for its pymunk space).
+Generators the env shares with the rest of the process (the global ones a
+POPGym Labyrinth draws its mazes from) are also recorded as they are at the
+checkpoint and set so after the replay: the replay repeats the env's draws,
+not those other code made since the episode began.
 
 Two ways to use it:
 
@@ -160,12 +164,21 @@ class EpisodeReplay(gym.Wrapper):
         return out
 
     def get_dynamic_state(self) -> dict:
-        """The episode's record (:meth:`EpisodeRecord.as_state`): all a checkpoint keeps of this env and those beneath."""
-        return self._record.as_state()
+        """The episode's record (:meth:`EpisodeRecord.as_state`) and the generators' state now: all a checkpoint keeps of this env and those beneath."""
+        now = None if self._record.start is None else copy.deepcopy(self._get_generators(self.env))
+        return {**self._record.as_state(), "generators_now": now}
 
     def set_dynamic_state(self, state: dict) -> None:
-        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying it (:func:`replay_episode`)."""
+        """Continue from :meth:`get_dynamic_state`'s ``state``: replay it (:func:`replay_episode`), then set the generators as they were.
+
+        The second step matters for generators the env shares (the global
+        ones a Labyrinth draws from): code outside the env may have drawn
+        from them since the episode began, and the replay does not repeat
+        those draws.
+        """
         replay_episode(self, state, lambda generators: self._set_generators(self.env, generators))
+        if state["start"] is not None:
+            self._set_generators(self.env, copy.deepcopy(state["generators_now"]))
 
 
 def _set_np_random(env: gym.Env, generator: np.random.Generator) -> None:
