@@ -128,3 +128,57 @@ def through_a_file(tree, tmp_path):
 
     save_state(tmp_path / "state", tree, kind="test")
     return load_state(tmp_path / "state", kind="test")[0]
+
+
+# ------------------------------------------------------------ values recorded on another machine
+#: set in the subprocess :func:`on_recording_kernels` starts
+ON_RECORDING_KERNELS = "IBRL_TEST_ON_RECORDING_KERNELS"
+
+
+def recording_kernels_env() -> dict[str, str] | None:
+    """The environment that gives the numeric kernels the values in ``tests/data`` were recorded with; None: not here.
+
+    Those values were written on x86-64 machines with AVX2 and no AVX-512.
+    Bit for bit holds on one kind of CPU only: the estimators' dot products
+    are OpenBLAS calls, whose kernel OpenBLAS picks for the CPU (Haswell on
+    those machines, SkylakeX on an AVX-512 one), and numpy's ``exp`` and
+    ``einsum`` take SIMD paths that change with AVX-512, so a Q value may
+    differ in its last bit, and then a tie may break the other way.  Pinning
+    OpenBLAS's kernel and turning numpy's AVX-512 paths off gives the
+    recording machines' results on any x86-64 CPU with AVX2 and FMA.
+    """
+    import platform
+
+    from numpy._core import _multiarray_umath as umath
+
+    found = umath.__cpu_features__
+    if platform.machine() not in ("x86_64", "AMD64") or not (found.get("AVX2") and found.get("FMA3")):
+        return None
+    avx512 = [name for name in umath.__cpu_dispatch__ if name.startswith("AVX512") or name == "X86_V4"]
+    return {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": " ".join(avx512), ON_RECORDING_KERNELS: "1"}
+
+
+def on_recording_kernels(request) -> bool:
+    """Whether this test's body should run here: True in a process on the recording kernels; else the test runs again in one.
+
+    Outside such a process, runs this test in a subprocess with
+    :func:`recording_kernels_env` (skips where the CPU cannot give those
+    kernels), fails with its output if it fails, and returns False: the
+    caller returns, the subprocess having checked its body.
+    """
+    import os
+    import subprocess
+    import sys
+
+    import pytest
+
+    if os.environ.get(ON_RECORDING_KERNELS):
+        return True
+    pinned = recording_kernels_env()
+    if pinned is None:
+        pytest.skip("the recorded values need an x86-64 CPU with AVX2 and FMA (the recording machines' kernels)")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+                           request.node.nodeid], cwd=request.config.rootpath, env={**os.environ, **pinned},
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, f"on the recording kernels ({pinned}):\n{proc.stdout[-4000:]}\n{proc.stderr[-2000:]}"
+    return False
