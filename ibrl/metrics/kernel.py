@@ -26,6 +26,17 @@ from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, _check_fla
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist, sq_norm
 
 
+def gaussian(sq: np.ndarray, h) -> np.ndarray:
+    """The Gaussian kernel ``exp(-sq / 2h²)`` of squared distances ``sq`` at bandwidth(s) ``h`` (every path's one formula)."""
+    return np.exp(sq * (-0.5 / (h * h)))
+
+
+def gaussian_in_reach(sq: np.ndarray, h, cutoff: float) -> np.ndarray:
+    """:func:`gaussian`, and 0 beyond the reach ``cutoff * h``."""
+    radius = cutoff * h
+    return np.where(sq <= radius * radius, gaussian(sq, h), 0.0)
+
+
 class KernelMetric(HistoryMetric):
     """Base of the kernel metrics: implement :meth:`kernel` (and, for speed, a vectorised :meth:`pair_kernel`).
 
@@ -238,8 +249,7 @@ class RBFMetric(KernelMetric):
         return float(self.bandwidth) * min(1.0, self.SHRINK_FROM / (t + 1.0)) ** float(self.shrink)
 
     def _k(self, sq: np.ndarray, h) -> np.ndarray:
-        radius = float(self.cutoff) * h
-        return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / (h * h))), 0.0)
+        return gaussian_in_reach(sq, h, float(self.cutoff))
 
     def kernel(self, chain, cand_feats, cand_actions, slot, t=None):
         return self.anchor_kernel(chain, cand_feats, cand_actions, chain.features_buf[slot], chain.actions_buf[slot], t)
@@ -292,7 +302,7 @@ class RBFMetric(KernelMetric):
                                         int(actions[s_t]))
         else:
             ids, sq = index.query(read, x, float(self.cutoff) * h, chain.start, t)
-        return ids, np.exp(sq * (-0.5 / (h * h)))
+        return ids, gaussian(sq, h)
 
     def advance(self, chain, t: int, prev_ids: np.ndarray, prev_scores: np.ndarray,
                 scratch: "RBFScratch") -> tuple[np.ndarray, np.ndarray]:

@@ -64,6 +64,7 @@ from ibrl.core.protocols import Neighbourhood
 from ibrl.core.selection import select_top_k
 from ibrl.core.state_io import state_class
 from ibrl.metrics.base import _EMPTY_IDS, _EMPTY_VALS, HistoryMetric, HistoryState, _check_flag, _is_number
+from ibrl.metrics.kernel import gaussian, gaussian_in_reach
 from ibrl.metrics.neighbour_index import RadiusIndex, sq_dist
 from ibrl.metrics.window_embedding import WindowEmbedding, check_window_params
 
@@ -150,8 +151,7 @@ class WindowRBFMetric(HistoryMetric):
                              chain.rewards_buf[slots])
 
     def _kernel(self, sq: np.ndarray, h: float) -> np.ndarray:
-        radius = float(self.cutoff) * h
-        return np.where(sq <= radius * radius, np.exp(sq * (-0.5 / (h * h))), 0.0)
+        return gaussian_in_reach(sq, h, float(self.cutoff))
 
     def _units(self, chain) -> WindowEmbedding:
         """The embedding in the units the definition at the newest instance reads: its running scale in this metric's state bound to ``chain`` (or a throw-away one)."""
@@ -250,8 +250,7 @@ class WindowRBFMetric(HistoryMetric):
 
     def scores_of(self, sq: np.ndarray, t: int, scratch: "WindowScratch") -> np.ndarray:
         """The kernel values of squared distances ``sq`` (all within the reach) at anchor ``t``."""
-        h = self.width(t, scratch.emb.dim)
-        return np.exp(sq * (-0.5 / (h * h)))
+        return gaussian(sq, self.width(t, scratch.emb.dim))
 
     def within(self, chain, t: int, scratch: "WindowScratch", radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(ids, sq)``: the candidates ``chain.start .. t - 1`` within ``radius`` of ``t``'s point, ids ascending.
