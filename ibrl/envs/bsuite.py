@@ -75,7 +75,7 @@ from gymnasium import spaces
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ObservationError, ResetNeeded
 from ibrl.core.evaluation import EvalEpisode, register_env_figures
-from ibrl.envs.replay import EpisodeRecord, replay_episode
+from ibrl.envs.replay import EpisodeRecord, ReplayedEpisode
 
 __all__ = ["BsuiteMemoryChain", "MemoryChainFigures", "encode_observation", "decode_observation",
            "TIME", "QUERY", "CONTEXT"]
@@ -124,7 +124,7 @@ def _positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
-class BsuiteMemoryChain(gym.Env):
+class BsuiteMemoryChain(ReplayedEpisode, gym.Env):
     """bsuite's ``MemoryChain(memory_length, num_bits)`` with integer features (module docstring).
 
     ``memory_length`` is bsuite's delay ``L`` (an episode is ``L + 1``
@@ -156,7 +156,7 @@ class BsuiteMemoryChain(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None and not 0 <= int(seed) < 2**32:
             raise ConfigError(f"bsuite memory chain: seed must be in [0, 2**32), got {seed}")
-        self._record.begin(seed, options, self.chain._rng.get_state())
+        self._record.begin(seed, options, self.episode_generators())
         super().reset(seed=seed)
         if seed is not None:
             self.chain = self._make(int(seed))
@@ -190,17 +190,12 @@ class BsuiteMemoryChain(gym.Env):
         return obs, float(timestep.reward), terminated, False, info
 
     # --------------------------------------------------------------- resume
-    def get_dynamic_state(self) -> dict:
-        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): bsuite's env is not plain data.
+    def episode_generators(self):
+        """The package env's own ``RandomState``, which draws the context and the query at each reset (bsuite's env is not plain data: a checkpoint replays the episode)."""
+        return self.chain._rng.get_state()
 
-        The generator recorded is the package env's own ``RandomState``,
-        which draws the context and the query at each reset.
-        """
-        return self._record.as_state()
-
-    def set_dynamic_state(self, state: dict) -> None:
-        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
-        replay_episode(self, state, self.chain._rng.set_state)
+    def set_episode_generators(self, generators) -> None:
+        self.chain._rng.set_state(generators)
 
 
 class MemoryChainFigures:

@@ -103,7 +103,7 @@ from gymnasium import spaces
 
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ResetNeeded
-from ibrl.envs.replay import EpisodeRecord, replay_episode
+from ibrl.envs.replay import EpisodeRecord, ReplayedEpisode
 
 __all__ = [
     "DiscreteHighwayEnv", "InvalidActionError", "ACTION_NAMES",
@@ -129,7 +129,7 @@ def _action_index(action: Any) -> int:
     return a
 
 
-class DiscreteHighwayEnv(gym.Env):
+class DiscreteHighwayEnv(ReplayedEpisode, gym.Env):
     """highway-fast with the TimeToCollision grid reduced to ``[lane, speed, ttc_left, ttc_ego, ttc_right]``.
 
     ``duration`` is in steps (decisions); ``lanes_count`` and
@@ -236,7 +236,7 @@ class DiscreteHighwayEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._record.begin(seed, options, self.highway.np_random)
+        self._record.begin(seed, options, self.episode_generators())
         super().reset(seed=seed)
         grid, hw_info = self.highway.reset(seed=seed, options=options)
         hw_info["action"] = None
@@ -259,21 +259,12 @@ class DiscreteHighwayEnv(gym.Env):
         return obs, float(reward), terminated, truncated and not terminated, self._info(hw_info, extra)
 
     # -- resume ----------------------------------------------------------------------------
-    def get_dynamic_state(self) -> dict:
-        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): highway-env's road is not plain data.
+    def episode_generators(self):
+        """highway-env's ``np_random``, from which it places and drives the other vehicles (its road is not plain data: a checkpoint replays the episode)."""
+        return self.highway.np_random
 
-        The generator recorded is highway-env's ``np_random``, from which it
-        places and drives the other vehicles.
-        """
-        return self._record.as_state()
-
-    def set_dynamic_state(self, state: dict) -> None:
-        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
-
-        def set_generator(generator) -> None:
-            self.highway.np_random = generator
-
-        replay_episode(self, state, set_generator)
+    def set_episode_generators(self, generators) -> None:
+        self.highway.np_random = generators
 
     def render(self):
         if self.render_mode is None:

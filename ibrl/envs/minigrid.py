@@ -73,7 +73,7 @@ from gymnasium import spaces
 from ibrl.core.encoders import mark_global_features
 from ibrl.core.errors import ConfigError, InvalidActionError, ObservationError, ResetNeeded
 from ibrl.core.evaluation import EvalEpisode, register_env_figures
-from ibrl.envs.replay import EpisodeRecord, replay_episode
+from ibrl.envs.replay import EpisodeRecord, ReplayedEpisode
 
 __all__ = ["MiniGridEgocentric", "MiniGridFigures", "encode_view", "decode_view", "N_CELL_CODES", "DIRECTION", "DEFAULT_ACTIONS"]
 
@@ -107,7 +107,7 @@ def decode_view(features: Sequence[int]) -> tuple[np.ndarray, int]:
     return image.astype(np.uint8), int(f[DIRECTION])
 
 
-class MiniGridEgocentric(gym.Env):
+class MiniGridEgocentric(ReplayedEpisode, gym.Env):
     """A MiniGrid ``task`` with integer view features and an action subset (see the module docstring).
 
     ``task`` is a minigrid gymnasium id; ``actions`` the names of the
@@ -177,7 +177,7 @@ class MiniGridEgocentric(gym.Env):
             {**info, "true_state": (int(pos[0]), int(pos[1]), int(grid_env.agent_dir), layout)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._record.begin(seed, options, self.minigrid.unwrapped.np_random)
+        self._record.begin(seed, options, self.episode_generators())
         super().reset(seed=seed)
         obs, info = self.minigrid.reset(seed=seed, options=options)
         if self._mission is None:
@@ -211,21 +211,12 @@ class MiniGridEgocentric(gym.Env):
         return features, float(reward), bool(terminated), bool(truncated), info
 
     # --------------------------------------------------------------- resume
-    def get_dynamic_state(self) -> dict:
-        """The episode's start and actions (:class:`ibrl.envs.replay.EpisodeRecord`): MiniGrid's grid is not plain data.
+    def episode_generators(self):
+        """The MiniGrid env's ``np_random``, which lays out each episode's grid (MiniGrid's grid is not plain data: a checkpoint replays the episode)."""
+        return self.minigrid.unwrapped.np_random
 
-        The generator recorded is the MiniGrid env's ``np_random``, which lays
-        out each episode's grid.
-        """
-        return self._record.as_state()
-
-    def set_dynamic_state(self, state: dict) -> None:
-        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying the episode (:func:`~ibrl.envs.replay.replay_episode`)."""
-
-        def set_generator(generator) -> None:
-            self.minigrid.unwrapped.np_random = generator
-
-        replay_episode(self, state, set_generator)
+    def set_episode_generators(self, generators) -> None:
+        self.minigrid.unwrapped.np_random = generators
 
     def render(self):
         return self.minigrid.render()

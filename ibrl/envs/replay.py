@@ -18,7 +18,8 @@ not those other code made since the episode began.
 Two ways to use it:
 
 * an env class of ibrl's records in its own ``reset`` and ``step`` and
-  defines ``get_dynamic_state`` / ``set_dynamic_state`` through a record
+  takes ``get_dynamic_state`` / ``set_dynamic_state`` from
+  :class:`ReplayedEpisode`, naming the generators it draws from
   (:class:`ibrl.envs.bsuite.BsuiteMemoryChain`,
   :class:`ibrl.envs.minigrid.MiniGridEgocentric`,
   :class:`ibrl.envs.highway.DiscreteHighwayEnv`);
@@ -43,7 +44,7 @@ import numpy as np
 
 from ibrl.core.errors import ChainFormatError
 
-__all__ = ["EpisodeRecord", "EpisodeReplay", "replay_episode", "np_random_of"]
+__all__ = ["EpisodeRecord", "EpisodeReplay", "ReplayedEpisode", "replay_episode", "np_random_of"]
 
 
 def np_random_of(env: gym.Env) -> np.random.Generator:
@@ -135,7 +136,36 @@ def replay_episode(env: gym.Env, state: dict, set_generators: Callable[[Any], No
                                "draws from a generator the checkpoint does not hold, or was built with other arguments")
 
 
-class EpisodeReplay(gym.Wrapper):
+class ReplayedEpisode:
+    """An env checkpointed by replay: ``get_dynamic_state``/``set_dynamic_state`` from the :class:`EpisodeRecord` in ``self._record``.
+
+    The env keeps ``self._record`` itself (``begin`` in ``reset``, with
+    :meth:`episode_generators`; ``observe``/``act`` after each observation)
+    and says which generators its episodes draw from:
+    :meth:`episode_generators` returns their state, and
+    :meth:`set_episode_generators` puts one back.
+    """
+
+    _record: EpisodeRecord
+
+    def episode_generators(self) -> Any:
+        """The state of the generators the env's episodes draw from (copied by the record)."""
+        raise NotImplementedError
+
+    def set_episode_generators(self, generators: Any) -> None:
+        """Put back a state :meth:`episode_generators` returned."""
+        raise NotImplementedError
+
+    def get_dynamic_state(self) -> dict:
+        """The episode's record (:meth:`EpisodeRecord.as_state`): all a checkpoint keeps of this env and those beneath."""
+        return self._record.as_state()
+
+    def set_dynamic_state(self, state: dict) -> None:
+        """Continue from :meth:`get_dynamic_state`'s ``state`` by replaying it (:func:`replay_episode`)."""
+        replay_episode(self, state, self.set_episode_generators)
+
+
+class EpisodeReplay(ReplayedEpisode, gym.Wrapper):
     """A package's env made checkpointable by replay: :class:`EpisodeRecord` kept around its ``reset`` and ``step``.
 
     ``get_generators(env)`` returns the state of every generator the wrapped
@@ -152,8 +182,14 @@ class EpisodeReplay(gym.Wrapper):
         self._set_generators = set_generators or _set_np_random
         self._record = EpisodeRecord()
 
+    def episode_generators(self) -> Any:
+        return self._get_generators(self.env)
+
+    def set_episode_generators(self, generators: Any) -> None:
+        self._set_generators(self.env, generators)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        self._record.begin(seed, options, self._get_generators(self.env))
+        self._record.begin(seed, options, self.episode_generators())
         obs, info = self.env.reset(seed=seed, options=options)
         self._record.observe(obs)
         return obs, info
@@ -165,8 +201,8 @@ class EpisodeReplay(gym.Wrapper):
 
     def get_dynamic_state(self) -> dict:
         """The episode's record (:meth:`EpisodeRecord.as_state`) and the generators' state now: all a checkpoint keeps of this env and those beneath."""
-        now = None if self._record.start is None else copy.deepcopy(self._get_generators(self.env))
-        return {**self._record.as_state(), "generators_now": now}
+        now = None if self._record.start is None else copy.deepcopy(self.episode_generators())
+        return {**super().get_dynamic_state(), "generators_now": now}
 
     def set_dynamic_state(self, state: dict) -> None:
         """Continue from :meth:`get_dynamic_state`'s ``state``: replay it (:func:`replay_episode`), then set the generators as they were.
@@ -176,9 +212,9 @@ class EpisodeReplay(gym.Wrapper):
         from them since the episode began, and the replay does not repeat
         those draws.
         """
-        replay_episode(self, state, lambda generators: self._set_generators(self.env, generators))
+        super().set_dynamic_state(state)
         if state["start"] is not None:
-            self._set_generators(self.env, copy.deepcopy(state["generators_now"]))
+            self.set_episode_generators(copy.deepcopy(state["generators_now"]))
 
 
 def _set_np_random(env: gym.Env, generator: np.random.Generator) -> None:
