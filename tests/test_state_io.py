@@ -36,26 +36,7 @@ from ibrl.core import persistence, state_io
 from ibrl.core.errors import ChainFormatError
 from ibrl.core.state_io import StateError, decode, encode
 from ibrl.experiment import checkpoint as ckpt
-from tests.helpers import on_recording_kernels
-
-
-def same(a, b) -> bool:
-    """Equal types and values, floats and arrays compared as bits."""
-    if type(a) is not type(b):
-        return False
-    if isinstance(a, float):
-        return np.float64(a).tobytes() == np.float64(b).tobytes()
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    if isinstance(a, np.generic):
-        return a.dtype == b.dtype and a.tobytes() == b.tobytes()
-    if isinstance(a, np.random.Generator):
-        return a.bit_generator.state == b.bit_generator.state
-    if isinstance(a, dict):
-        return list(a) == list(b) and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple, collections.deque)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    return a == b
+from tests.helpers import on_recording_kernels, same
 
 
 def round_trip(tree):
